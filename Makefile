@@ -1,0 +1,38 @@
+# Every target creates and uses .venv, so a fresh machine needs only python3 and make.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: venv demo test test-slow test-hil bench lint clean
+
+$(STAMP): pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e '.[plot,test,lint]'
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/pchps demo --plot out/demo.png
+
+test: $(STAMP)
+	$(BIN)/python -m pytest
+
+test-slow: $(STAMP)
+	$(BIN)/python -m pytest -m slow
+
+test-hil: $(STAMP)
+	$(BIN)/python tools/run_hil.py
+
+bench: $(STAMP)
+	$(BIN)/pchps bench plant --json
+	$(BIN)/pchps bench loop --seconds 60 --json
+
+lint: $(STAMP)
+	$(BIN)/ruff check pchps_daemon tests bench tools
+	$(BIN)/mypy
+
+clean:
+	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache
