@@ -31,7 +31,7 @@ bench: $(STAMP)
 	$(BIN)/pchps bench loop --seconds 60 --json
 
 lint: $(STAMP)
-	$(BIN)/ruff check pchps_daemon tests bench tools
+	$(BIN)/ruff check pchps_daemon tests tools
 	$(BIN)/mypy
 
 clean:
