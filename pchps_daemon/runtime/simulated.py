@@ -16,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import os
-import threading
 import time
 from collections.abc import Callable
 from types import TracebackType
@@ -25,6 +24,7 @@ import numpy as np
 
 from ..canbus.bus import open_bus
 from ..canbus.codec import Codec
+from ..core.cycle import Request
 from ..core.model import Stage
 from ..settings import DaemonConfig
 from ..virtual_press.emulator import VirtualPress
@@ -62,8 +62,10 @@ class SimulatedPress:
         self.bus.shutdown()
 
 
-class LockstepThread:
-    """Press period then daemon cycle, alternately, on a simulated clock (same face as PeriodicThread)."""
+class Lockstep:
+    """Press period then daemon cycle on a simulated clock, stepped by the caller (no thread).
+
+    Has the face of :class:`PeriodicThread` that the daemon's status reads (stats, progress, alive)."""
 
     def __init__(self, period_s: float, press: VirtualPress, daemon_cycle: Callable[[float], None]) -> None:
         self.period_s = period_s
@@ -73,39 +75,25 @@ class LockstepThread:
         self.sched_note = "lockstep (simulated clock)"
         self.error: BaseException | None = None
         self.progress = 0
-        self.t = 0.0
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-
-    def start(self) -> None:
-        self._thread = threading.Thread(target=self._run, name="pchps-lockstep", daemon=True)
-        self._thread.start()
-
-    def stop(self, timeout: float = 2.0) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout)
+        self.alive = True
 
     @property
-    def alive(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
+    def t(self) -> float:
+        return self.progress * self.period_s
 
-    def _run(self) -> None:
-        k = 0
-        try:
-            while not self._stop.is_set():
-                t = k * self.period_s
-                self.t = t
-                self.press.step(t)
-                self.daemon_cycle(t)
-                self.stats.add(0, 0)
-                self.progress += 1
-                k += 1
-                if k % 50 == 0:
-                    time.sleep(0)  # let request/reply threads in
-        except Exception as exc:
-            self.error = exc
-            raise
+    def step(self, n: int = 1) -> None:
+        for _ in range(n):
+            t = self.t
+            self.press.step(t)
+            self.daemon_cycle(t)
+            self.stats.add(0, 0)
+            self.progress += 1
+
+    def start(self) -> None:
+        pass
+
+    def stop(self, timeout: float = 2.0) -> None:
+        self.alive = False
 
 
 class SimulatedBench:
@@ -121,9 +109,12 @@ class SimulatedBench:
             if abs(self.press_cfg.period_s - self.daemon.cfg.loop.period_s) > 1e-12:
                 raise ValueError("lockstep needs the press period equal to the loop period, got "
                                  f"{self.press_cfg.period_s:g} s and {self.daemon.cfg.loop.period_s:g} s")
-            lock = LockstepThread(self.daemon.cfg.loop.period_s, self.press.press, self.daemon._cycle)
-            self.daemon.loop = lock  # type: ignore[assignment]
+            self.lockstep: Lockstep | None = Lockstep(self.daemon.cfg.loop.period_s, self.press.press,
+                                                      self.daemon._cycle)
+            self.daemon.loop = self.lockstep  # type: ignore[assignment]
             self.press.loop = None
+        else:
+            self.lockstep = None
 
     def __enter__(self) -> SimulatedBench:
         self.press.start()
@@ -137,31 +128,68 @@ class SimulatedBench:
         self.daemon.close()
         self.press.close()
 
+    def request(self, kind: str, condition: int | None = None) -> tuple[bool, str]:
+        """An operator request; in lockstep it is applied at the next simulated cycle."""
+        if self.lockstep is None:
+            return self.daemon.request(kind, condition)
+        core = self.daemon.core
+        req = Request(kind, condition)
+        core.submit(req)
+        self.lockstep.step()
+        for r, ok, msg in list(core.replies):
+            if r is req:
+                core.replies.remove((r, ok, msg))
+                return ok, msg
+        return False, "the control core did not answer"
+
     def prepare(self, timeout: float = 5.0) -> None:
         """Wait for fresh frames from every node, then clear the start-up fault (operator reset)."""
-        if not self.daemon.wait_ready(timeout):
-            raise RuntimeError(f"virtual press did not come up: frame ages {self.daemon.meas.age}")
-        ok, msg = self.daemon.request("reset")
+        d = self.daemon
+        if self.lockstep is not None:
+            for _ in range(round(timeout / self.lockstep.period_s)):
+                self.lockstep.step()
+                if d.sources_fresh():
+                    break
+            ready = d.sources_fresh()
+        else:
+            ready = d.wait_ready(timeout)
+        if not ready:
+            raise RuntimeError(f"virtual press did not come up: frame ages {d.meas.age}")
+        ok, msg = self.request("reset")
         if not ok:
             raise RuntimeError(msg)
 
     def run_cycle(self, condition: int | None = None, timeout: float = 60.0) -> np.ndarray:
-        """One full press cycle; returns its telemetry rows (columns: core.cycle.TELEMETRY_FIELDS)."""
+        """One full press cycle; returns its telemetry rows (columns: core.cycle.TELEMETRY_FIELDS).
+
+        Ends when the cycle is back in idle, on a fault, or after ``timeout`` seconds (simulated seconds
+        in lockstep, wall seconds otherwise)."""
         d = self.daemon
         start_row = d.telemetry.n
         done_before = d.core.seq.cycles_done
-        ok, msg = d.request("start", condition)
+
+        def finished() -> bool:
+            seq = d.core.seq
+            return (seq.cycles_done > done_before and seq.stage is Stage.IDLE) or d.core.sup.level is not None
+
+        ok, msg = self.request("start", condition)
         if not ok:
             raise RuntimeError(msg)
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            time.sleep(0.02)
-            if d.core.seq.cycles_done > done_before and d.core.seq.stage is Stage.IDLE:
-                break
-            if d.core.sup.level is not None:
-                break
-            if not d.loop.alive:
-                raise RuntimeError(f"control loop died: {d.loop.error!r}")
-        time.sleep(0.05)
+        if self.lockstep is not None:
+            ls = self.lockstep
+            for _ in range(round(timeout / ls.period_s)):
+                ls.step(10)
+                if finished():
+                    break
+            ls.step(50)
+        else:
+            deadline = time.monotonic() + timeout
+            while time.monotonic() < deadline:
+                time.sleep(0.02)
+                if finished():
+                    break
+                if not d.loop.alive:
+                    raise RuntimeError(f"control loop died: {d.loop.error!r}")
+            time.sleep(0.05)
         rows, _ = d.telemetry.since(start_row)
         return rows
