@@ -10,6 +10,8 @@ loop:
   period_s: 0.001  # [s] [0.0005, 0.01] control period (1 kHz default)
   realtime_priority: 0  # [0, 99] SCHED_FIFO priority of the loop thread; 0 = normal
   timer_slack_ns: 1000  # [ns] [1, 1e+06] prctl timer slack of the loop thread
+  align_to_position: true  # phase-lock the cycle just after the position frame's arrival (only when the loop period equals the frame's cycle time)
+  align_margin_s: 3e-5  # [s] [0, 0.0005] wake this long after the position frame's usual (99.5 %) arrival time
 # The press cycle (paper section 2.1; spec section 5.2). Positions downward from TDC.
 cycle:
   top_m: 0.005  # [m] [0, 0.1] park position at the top (end of fast-up)
@@ -56,18 +58,18 @@ control:
     leakage: 4e-12  # [m^3/(s Pa)] [0, 1e-09] lumped leakage Ci (theta3_hat0/theta2_hat0 of the seed) (paper)
     pump_dead_zone: 0.25  # [rev/s] [0, 10] pump low-speed dead zone n_dz (15 rpm) (spec)
   pid:
-    kp: 20000.0  # [rev/s per m] [0, 1e+07] proportional gain (spec)
-    ki: 40000.0  # [rev/s per (m s)] [0, 1e+08] integral gain (spec)
-    kd: 50.0  # [rev/s per (m/s)] [0, 100000] derivative gain (spec)
+    kp: 20000.0  # [rev/s per m] [0, 1e+07] proportional gain (tuned, see module doc) (spec)
+    ki: 300000.0  # [rev/s per (m s)] [0, 1e+08] integral gain (tuned; spec 8: 4e4)
+    kd: 50.0  # [rev/s per (m/s)] [0, 100000] derivative gain (tuned) (spec)
     derivative_filter_hz: 20.0  # [Hz] (0, 400] first-order low-pass on the derivative (spec)
     derivative_on: error  # one of error|measurement 'error': d(ref - y)/dt with analytic ref_vel; 'measurement': -dy/dt only (no reference term)
     derivative_source: difference  # one of difference|observer 'difference': filtered backward difference of y; 'observer': kinematic 3rd-order observer (then filtered)
     observer_bandwidth: 150.0  # [rad/s] (0, 500] kinematic observer poles (if used) (spec)
     integral_limit: 33.333333333333336  # [rev/s] (0, 1000] clamp on the integral term
   pidff:
-    kp: 20000.0  # [rev/s per m] [0, 1e+07] proportional gain (spec)
-    ki: 40000.0  # [rev/s per (m s)] [0, 1e+08] integral gain (spec)
-    kd: 50.0  # [rev/s per (m/s)] [0, 100000] derivative gain (spec)
+    kp: 80000.0  # [rev/s per m] [0, 1e+07] proportional gain (tuned, see module doc)
+    ki: 100000.0  # [rev/s per (m s)] [0, 1e+08] integral gain (tuned)
+    kd: 100.0  # [rev/s per (m/s)] [0, 100000] derivative gain (tuned)
     derivative_filter_hz: 20.0  # [Hz] (0, 400] first-order low-pass on the derivative (spec)
     derivative_on: error  # one of error|measurement 'error': d(ref - y)/dt with analytic ref_vel; 'measurement': -dy/dt only (no reference term)
     derivative_source: difference  # one of difference|observer 'difference': filtered backward difference of y; 'observer': kinematic 3rd-order observer (then filtered)
@@ -77,12 +79,12 @@ control:
     dead_zone_inverse: false  # one of False|True add n_dz tanh(ref_vel/eps) to the feed-forward
     dead_zone_eps: 0.0002  # [m/s] (0, 0.1] smoothing speed of the dead-zone inverse
   airc:
-    k1: 30.0  # [1/s] (0, 10000] position error gain (e2 = de1 + k1 e1) (spec)
+    k1: 60.0  # [1/s] (0, 10000] position error gain (e2 = de1 + k1 e1); spec 30, 60 measured better in pchps eval (worst max|e| 0.016 -> 0.012 mm)
     k2: 40.0  # [1/s] (0, 10000] e2 gain in alpha2a (spec)
     kr: 80.0  # [1/s] (0, 10000] linear robust gain on e2 (and kr k2 in the RISE term) (spec)
     k3: 100.0  # [1/s] (0, 1e+06] e3 gain of us (spec)
     beta: 20.0  # [m/s^3] [0, 100000] RISE integral-of-sign gain (spec)
-    w_o: 150.0  # [rad/s] (0, 500] ESO bandwidth (poles at -w_o) (spec)
+    w_o: 300.0  # [rad/s] (0, 500] ESO bandwidth (poles at -w_o); spec 150, 300 measured better in pchps eval (worst tracking error 0.105 -> 0.041 mm) (spec)
     gamma1: 0.0001  # [normalised] [0, inf] adaptation gain, Gamma1 = gamma1 theta1_0^2 (spec)
     gamma2: 0.0001  # [normalised] [0, inf] adaptation gain, Gamma2 = gamma2 theta2_0^2 (spec)
     gamma3: 0.003999999999999999  # [normalised] [0, inf] adaptation gain, Gamma3 = gamma3 theta3_0^2 (spec: Gamma3 = 1e-7 absolute) (spec)
@@ -102,9 +104,13 @@ control:
     desired_compensation: true  # one of False|True velocity-carrying model terms on the reference (3.6)
     sign_eps: 0.0  # [m/s] [0, 1] tanh(e2/eps) instead of sgn(e2); 0 = exact sign (spec)
     variant: S  # one of S|O design model: 'S' closed circuit (seed), 'O' cap chamber only
-    use_eso_disturbance: false  # one of False|True use a_hat + d_hat (ESO) in dalpha2c/dt (spec 3.3)
+    use_eso_disturbance: true  # one of False|True use a_hat + d_hat (ESO) in dalpha2c/dt (spec 3.3 option; on by default: 0.15 -> 0.11 mm worst tracking error in pchps eval)
+    eso_bumpless: true  # one of False|True start the ESO disturbance at the value that makes the model acceleration zero (else 0, spec E22)
+    dead_zone_inverse: false  # one of False|True add n_dz tanh(dx1d/eps) to ua: the pump dead zone of the nominal model, inverted while the reference moves (measured, no disturbance: worst final 0.0087 -> 0.0064 mm with eps 1 mm/s; no change with the sine)
+    dead_zone_eps: 0.0002  # [m/s] (0, 0.1] smoothing speed of the dead-zone inverse
     literal_us: false  # one of False|True seed's us = -k3 e3/f1 instead of -k3 e3/(th1 f1) (E17)
-    a2dot_filter_tau: 0.0  # [s] [0, 0.1] low-pass on dalpha2c/dt; 0 = none (spec: 2 ms) (spec)
+    a2dot_filter_tau: 0.002  # [s] [0, 0.1] low-pass on dalpha2c/dt (spec 3.3 option); 0 = none (spec)
+    aw_holdoff_s: 0.1  # [s] [0, 10] the RISE integral also holds until the command has been inside its limits for this long (a catch-up after saturation, where the loop keeps touching the limit, must not integrate into an overshoot; 0 = spec E24 only)
     bumpless: output  # one of output|state 'output': first u = u_prev; 'state': alpha2(0) = x3(0) (3.4)
 # Supervisor limits. A window of zero would switch a monitor off, so none may be zero.
 limits:
@@ -120,6 +126,42 @@ limits:
   relief_setting_pa: 2.5e+7  # [Pa] (0, 4e+07] the press's relief valve setting
   hold_drift_m: 0.0005  # [m] (0, 0.01] slide drift allowed in hold / idle
   spool_mismatch_s: 0.1  # [s] (0, 2] spool feedback may lag the command
+  drive_enable_timeout_s: 0.1  # [s] (0, 2] a drive must report ENABLED this long after enable, and leave it this long after disable (set above the drive's own disable ramp)
+  drive_speed_tolerance_rps: 3.0  # [rev/s] (0, 33.3] enabled drive: |actual - commanded speed| allowed ...
+  drive_speed_window_s: 0.1  # [s] (0, 2] ... for at most this long
+  frame_error_limit: 10  # [frames] [1, 10000] more rejected frames than this per window: warning
+  frame_error_window_s: 1.0  # [s] (0, 60] window of frame_error_limit
+  position_jump_margin_m: 0.0005  # [m] (0, 0.05] a position step beyond overspeed * dt + this is a spike
+  position_spike_limit: 2  # [spikes] [1, 100] this many spikes within the window is a fault (fewer: filtered, counted)
+  position_spike_window_s: 1.0  # [s] (0, 60] window of position_spike_limit
+  frozen_min_speed_rps: 3.0  # [rev/s] (0, 33.3] pump speed above which, with 1DT or 2DT on, the slide must move
+  frozen_band_m: 0.0002  # [m] (0, 0.01] position change below this counts as frozen
+  frozen_window_s: 0.25  # [s] (0, 5] frozen this long while driven: fault
+  pressure_min_valid_pa: -50000.0  # [Pa] [-100000, 0] a reading below this is an open wire (4-20 mA below 4 mA)
+  pressure_stuck_window_s: 1.0  # [s] (0, 60] a bit-identical reading of the pump-fed chamber this long while the pump delivers (longer for transducers quieter than 1 LSB)
+  torque_check_min_speed_rps: 1.0  # [rev/s] (0, 33.3] pressure-vs-torque check only above this pump speed ...
+  torque_check_max_accel_rps: 1.0  # [rev/s] (0, 33.3] ... and with |actual - commanded speed| below this
+  pump_efficiency: 0.9  # (0.3, 1] hydro-mechanical: T = D p / (2 pi eta)
+  torque_tolerance_nm: 20.0  # [N m] (0, 500] allowed |measured - expected| drive torque, absolute part
+  torque_tolerance_rel: 0.25  # [0, 2] ... plus this fraction of the expected torque
+  torque_window_s: 0.2  # [s] (0, 5] implausible this long: fault
+  hold_drift_settle_s: 0.5  # [s] (0, 10] in idle the drift reference is taken this long after stopping
+  changeover_overrun_m: 0.002  # [m] (0, 0.05] fast stages may pass the changeover point by at most this
+  fast_up_cap_margin_pa: 500000.0  # [Pa] (0, 1e+07] in fast-up the cap pressure may exceed the decompression pressure by
+  escalate: ""  # comma-separated fault names whose reaction is raised to safe_stop (e.g. 'soft_limit,hold_drift'); reactions can never be lowered below their floor
+# Hold-to-run jog: open-loop pump speed from the nominal model, ramped, inside the soft limits.
+jog:
+  speed_max_m_s: 0.01  # [m/s] (0, 0.05] reduced speed: no jog is faster (requests above are capped)
+  speed_default_m_s: 0.005  # [m/s] (0, 0.05] jog speed when none is asked
+  accel_m_s2: 0.05  # [m/s^2] (0, 1] jog speed ramp, up and down
+  lease_s: 0.15  # [s] [0.02, 1] a jog stops unless its client renews it within this
+  limit_margin_m: 0.001  # [m] [0, 0.05] jog stops this far inside the soft limits
+  arrive_tolerance_m: 0.0002  # [m] (1e-06, 0.005] a jog of a given distance ends this close to its end point
+# The operator's control socket (ipc/) and where accepted parameter changes persist.
 socket:
   path: /run/pchps/pchps.sock  # control socket (Unix domain)
   group: ""  # group owning the socket (mode 0660); empty = process group
+  state_file: /var/lib/pchps/params.yaml  # accepted 'pchps param set' changes, on top of the config; empty = not kept
+  audit_file: ""  # audit log of every change (JSON lines); empty = the journal only
+  max_clients: 8  # [1, 64] connections served at once; more are refused
+  max_request_rate_hz: 50.0  # [1/s] [1, 10000] requests per second served per connection (more wait)

@@ -88,10 +88,14 @@ sensors:
   position_noise_m: 3e-7  # [m] [0, 0.0001] white noise, 1 sigma, before quantising
   pressure_resolution_pa: 1000.0  # [Pa] (0, 100000] pressure transducer resolution (1 kPa = 0.001 MPa)
   pressure_noise_pa: 5000.0  # [Pa] [0, 1e+06] white noise, 1 sigma
+  pressure_max_pa: 4e+7  # [Pa] [1e+06, 6e+07] top of the pressure transducers' range (0-40 MPa): readings saturate here (spec)
 # The servo drive's own logic (not physics): enable handshake, quick stop, command timeout.
 drive:
   command_timeout_s: 0.02  # [s] (0.002, 1] no valid ServoCommand for longer: ramp to zero and disable
   quick_stop_decel_rps2: 300.0  # [rev/s^2] [1, 10000] ramp used by quick stop / timeout
   enable_delay_s: 0.005  # [s] [0, 0.5] READY -> ENABLED takes this long
+  timeout_reaction: disable  # one of disable|fault after the command-timeout quick stop: disable (READY again once commands return) or fault (FAULT, code 5, until a FaultReset edge)
 valves:
   command_timeout_s: 0.05  # [s] (0.005, 1] no valid ValveCommand for longer: every solenoid off
+  switch_delay_s: 0.0  # [s] [0, 0.2] solenoid armature dead time before the spool starts to move (the spool travel itself is plant.valves.tau_on_s / tau_off_s)
+faults: []  # scripted fault injections, each 'NAME [key=value ...]' with at_s / at_y_m / duration_s triggers (virtual_press/faults.py)

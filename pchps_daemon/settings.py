@@ -30,6 +30,10 @@ class LoopSettings:
     period_s: float = param(0.001, "s", 0.0005, 0.010, doc="control period (1 kHz default)")
     realtime_priority: int = param(0, "-", 0, 99, doc="SCHED_FIFO priority of the loop thread; 0 = normal")
     timer_slack_ns: int = param(1000, "ns", 1, 1_000_000, doc="prctl timer slack of the loop thread")
+    align_to_position: bool = param(True, "-", doc="phase-lock the cycle just after the position frame's "
+                                    "arrival (only when the loop period equals the frame's cycle time)")
+    align_margin_s: float = param(30e-6, "s", 0.0, 0.0005,
+                                  doc="wake this long after the position frame's usual (99.5 %) arrival time")
 
 
 @dataclass(frozen=True)
@@ -92,6 +96,46 @@ class LimitSettings:
     relief_setting_pa: float = param(25e6, "Pa", 0.0, 40e6, lo_open=True, doc="the press's relief valve setting")
     hold_drift_m: float = param(0.0005, "m", 0.0, 0.01, lo_open=True, doc="slide drift allowed in hold / idle")
     spool_mismatch_s: float = param(0.1, "s", 0.0, 2.0, lo_open=True, doc="spool feedback may lag the command")
+    drive_enable_timeout_s: float = param(0.1, "s", 0.0, 2.0, lo_open=True,
+                                          doc="a drive must report ENABLED this long after enable, and leave it "
+                                          "this long after disable (set above the drive's own disable ramp)")
+    drive_speed_tolerance_rps: float = param(3.0, "rev/s", 0.0, 33.3, lo_open=True,
+                                             doc="enabled drive: |actual - commanded speed| allowed ...")
+    drive_speed_window_s: float = param(0.1, "s", 0.0, 2.0, lo_open=True, doc="... for at most this long")
+    frame_error_limit: int = param(10, "frames", 1, 10000, doc="more rejected frames than this per window: warning")
+    frame_error_window_s: float = param(1.0, "s", 0.0, 60.0, lo_open=True, doc="window of frame_error_limit")
+    position_jump_margin_m: float = param(0.0005, "m", 0.0, 0.05, lo_open=True,
+                                          doc="a position step beyond overspeed * dt + this is a spike")
+    position_spike_limit: int = param(2, "spikes", 1, 100,
+                                      doc="this many spikes within the window is a fault (fewer: filtered, counted)")
+    position_spike_window_s: float = param(1.0, "s", 0.0, 60.0, lo_open=True, doc="window of position_spike_limit")
+    frozen_min_speed_rps: float = param(3.0, "rev/s", 0.0, 33.3, lo_open=True,
+                                        doc="pump speed above which, with 1DT or 2DT on, the slide must move")
+    frozen_band_m: float = param(0.0002, "m", 0.0, 0.01, lo_open=True,
+                                 doc="position change below this counts as frozen")
+    frozen_window_s: float = param(0.25, "s", 0.0, 5.0, lo_open=True, doc="frozen this long while driven: fault")
+    pressure_min_valid_pa: float = param(-0.05e6, "Pa", -0.1e6, 0.0,
+                                         doc="a reading below this is an open wire (4-20 mA below 4 mA)")
+    pressure_stuck_window_s: float = param(1.0, "s", 0.0, 60.0, lo_open=True,
+                                           doc="a bit-identical reading of the pump-fed chamber this long while "
+                                           "the pump delivers (longer for transducers quieter than 1 LSB)")
+    torque_check_min_speed_rps: float = param(1.0, "rev/s", 0.0, 33.3, lo_open=True,
+                                              doc="pressure-vs-torque check only above this pump speed ...")
+    torque_check_max_accel_rps: float = param(1.0, "rev/s", 0.0, 33.3, lo_open=True,
+                                              doc="... and with |actual - commanded speed| below this")
+    pump_efficiency: float = param(0.9, "-", 0.3, 1.0, lo_open=True, doc="hydro-mechanical: T = D p / (2 pi eta)")
+    torque_tolerance_nm: float = param(20.0, "N m", 0.0, 500.0, lo_open=True,
+                                       doc="allowed |measured - expected| drive torque, absolute part")
+    torque_tolerance_rel: float = param(0.25, "-", 0.0, 2.0, doc="... plus this fraction of the expected torque")
+    torque_window_s: float = param(0.2, "s", 0.0, 5.0, lo_open=True, doc="implausible this long: fault")
+    hold_drift_settle_s: float = param(0.5, "s", 0.0, 10.0, lo_open=True,
+                                       doc="in idle the drift reference is taken this long after stopping")
+    changeover_overrun_m: float = param(0.002, "m", 0.0, 0.05, lo_open=True,
+                                        doc="fast stages may pass the changeover point by at most this")
+    fast_up_cap_margin_pa: float = param(0.5e6, "Pa", 0.0, 10e6, lo_open=True,
+                                         doc="in fast-up the cap pressure may exceed the decompression pressure by")
+    escalate: str = param("", "-", doc="comma-separated fault names whose reaction is raised to safe_stop "
+                          "(e.g. 'soft_limit,hold_drift'); reactions can never be lowered below their floor")
 
     def __post_init__(self) -> None:
         if not self.pressure_trip_pa < self.relief_setting_pa:
@@ -102,12 +146,40 @@ class LimitSettings:
                              f"pressure_trip_pa {self.pressure_trip_pa:g}")
         if not self.soft_min_m < self.soft_max_m:
             raise ValueError(f"soft_min_m {self.soft_min_m:g} must be below soft_max_m {self.soft_max_m:g}")
+        from .core.faults import FaultCode  # local: settings must not import the core at module level
+
+        names = {c.name.lower() for c in FaultCode if c is not FaultCode.NONE}
+        for name in (n.strip() for n in self.escalate.split(",") if n.strip()):
+            if name not in names:
+                raise ValueError(f"escalate: unknown fault {name!r}; allowed: {', '.join(sorted(names))}")
+
+
+@dataclass(frozen=True)
+class JogSettings:
+    """Hold-to-run jog: open-loop pump speed from the nominal model, ramped, inside the soft limits."""
+
+    speed_max_m_s: float = param(0.010, "m/s", 0.0, 0.05, lo_open=True,
+                                 doc="reduced speed: no jog is faster (requests above are capped)")
+    speed_default_m_s: float = param(0.005, "m/s", 0.0, 0.05, lo_open=True, doc="jog speed when none is asked")
+    accel_m_s2: float = param(0.05, "m/s^2", 0.0, 1.0, lo_open=True, doc="jog speed ramp, up and down")
+    lease_s: float = param(0.15, "s", 0.02, 1.0, doc="a jog stops unless its client renews it within this")
+    limit_margin_m: float = param(0.001, "m", 0.0, 0.05, doc="jog stops this far inside the soft limits")
+    arrive_tolerance_m: float = param(2e-4, "m", 1e-6, 0.005, lo_open=True,
+                                      doc="a jog of a given distance ends this close to its end point")
 
 
 @dataclass(frozen=True)
 class SocketSettings:
+    """The operator's control socket (ipc/) and where accepted parameter changes persist."""
+
     path: str = param("/run/pchps/pchps.sock", "-", doc="control socket (Unix domain)")
     group: str = param("", "-", doc="group owning the socket (mode 0660); empty = process group")
+    state_file: str = param("/var/lib/pchps/params.yaml", "-",
+                            doc="accepted 'pchps param set' changes, on top of the config; empty = not kept")
+    audit_file: str = param("", "-", doc="audit log of every change (JSON lines); empty = the journal only")
+    max_clients: int = param(8, "-", 1, 64, doc="connections served at once; more are refused")
+    max_request_rate_hz: float = param(50.0, "1/s", 1.0, 10000.0,
+                                       doc="requests per second served per connection (more wait)")
 
 
 @dataclass(frozen=True)
@@ -117,6 +189,7 @@ class DaemonConfig:
     cycle: CycleSettings = nested(CycleSettings)
     control: ControlSettings = nested(ControlSettings)
     limits: LimitSettings = nested(LimitSettings)
+    jog: JogSettings = nested(JogSettings)
     socket: SocketSettings = nested(SocketSettings)
 
     def __post_init__(self) -> None:

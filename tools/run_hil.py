@@ -79,6 +79,10 @@ def run_vm(extra: list[str], args: argparse.Namespace) -> int:
     for name in ("CI", "PYTEST_ADDOPTS"):
         if name in os.environ:
             env[name] = os.environ[name]
+    # The guest's two real-time processes need most of the host's CPU under software emulation: run QEMU
+    # ahead of other work on a shared host (no effect on an idle CI machine). PCHPS_VM_NICE overrides.
+    if "PCHPS_VM_NICE" not in os.environ and os.geteuid() == 0:
+        os.environ["PCHPS_VM_NICE"] = str(args.nice)
     try:
         res = pchps_vm.run_in_vm(
             cmd, cwd=REPO, env=env, timeout=args.timeout, memory_mib=args.memory, smp=args.smp
@@ -103,6 +107,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="VM wall-clock limit in seconds (default 900, env PCHPS_VM_TIMEOUT)")
     p.add_argument("--memory", type=int, default=2048, help="VM memory in MiB (default 2048)")
     p.add_argument("--smp", type=int, default=2, help="VM vCPUs (default 2)")
+    p.add_argument("--nice", type=int, default=-10, help="host nice value of QEMU when run as root (default -10)")
     p.add_argument("pytest", nargs=argparse.REMAINDER, help="-- further pytest arguments")
     args = p.parse_args(argv)
     extra = shlex.split(args.pytest_args) + (args.pytest[1:] if args.pytest[:1] == ["--"] else args.pytest)

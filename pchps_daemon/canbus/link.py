@@ -9,6 +9,7 @@ dropped and counted, bus errors become ``Measurements.bus_error`` (a fault, henc
 
 from __future__ import annotations
 
+import math
 import time
 
 import can
@@ -28,6 +29,12 @@ FEEDBACK_SOURCES = {
 _MM = 1e-3
 _MPA = 1e6
 _RPM_TO_RPS = 1.0 / 60.0
+# linux/can/error.h: error class in the CAN ID of an error frame, controller status in data[1]
+_CAN_ERR_CRTL = 0x004
+_CAN_ERR_BUSOFF = 0x040
+_CAN_ERR_RESTARTED = 0x100
+_CAN_ERR_CRTL_PASSIVE = 0x10 | 0x20  # RX / TX error-passive
+_CAN_ERR_CRTL_ACTIVE = 0x40  # back to error-active
 
 
 class DaemonLink:
@@ -43,6 +50,7 @@ class DaemonLink:
         self.last_reject = ""
         self.received = 0
         self.position_rx_ns = 0  # monotonic arrival of the newest position frame (latency figure)
+        self.position_stamp = 0.0  # its bus timestamp (time.time() base, as python-can gives it)
         self._servo = codec.encoder("ServoCommand")
         self._valve = codec.encoder("ValveCommand")
         self._status = codec.encoder("DaemonStatus")
@@ -53,6 +61,8 @@ class DaemonLink:
         self.status_period = max(1, codec.cycle_ms["DaemonStatus"])
         self.sent = 0
         self.send_errors = 0
+        self._sol_sent: tuple[bool, bool, bool, bool] | None = None
+        self._bus_off = False
         self._bus_error_since: float | None = None
 
     @property
@@ -79,7 +89,7 @@ class DaemonLink:
             if msg is None:
                 break
             if msg.is_error_frame:
-                self._reject("error frame")
+                self._error_frame(msg, now)
                 continue
             if msg.is_remote_frame or msg.is_extended_id:
                 self._reject("unexpected frame type")
@@ -95,11 +105,29 @@ class DaemonLink:
                 continue
             if self._apply(name, values, now):
                 n += 1
+                if name == "PositionFeedback":
+                    self.position_stamp = msg.timestamp  # host receive time (wall clock): latency figure
         self.received += n
-        if n and self._bus_error_since is not None:
+        if n and self._bus_error_since is not None and not self._bus_off:
             self._bus_error_since = None
             self.m.bus_error = ""
         return n
+
+    def _error_frame(self, msg: can.Message, now: float) -> None:
+        """SocketCAN error frames carry the controller state (linux/can/error.h); nothing else does."""
+        self._reject("error frame")
+        cls = msg.arbitration_id
+        ctrl = msg.data[1] if len(msg.data) > 1 else 0
+        if cls & _CAN_ERR_BUSOFF:  # sticky until the controller reports its restart
+            self._bus_off = True
+            self._bus_failed(now, "bus-off (error frame from the CAN controller)")
+        elif cls & _CAN_ERR_RESTARTED:
+            self._bus_off = False
+        if cls & _CAN_ERR_CRTL:
+            if ctrl & _CAN_ERR_CRTL_PASSIVE:
+                self.m.bus_error_passive = True
+            elif ctrl & _CAN_ERR_CRTL_ACTIVE:
+                self.m.bus_error_passive = False
 
     def _counter_ok(self, src: str, counter: int) -> bool:
         last = self._last_counter[src]
@@ -174,12 +202,13 @@ class DaemonLink:
         self.m.bus_error = why
 
     def send_command(self, cmd: Command, cycle: int, now: float) -> None:
-        rpm = round(cmd.speed_rps * 60.0, 2)
+        rpm = round(cmd.speed_rps * 60.0, 2) if math.isfinite(cmd.speed_rps) else 0.0  # min/max pass NaN through
         rpm = max(-4000.0, min(4000.0, rpm))
         self._send(self._msg_servo, self._servo.encode(Enable=int(cmd.enable), QuickStop=int(cmd.quick_stop),
                                                        FaultReset=int(cmd.fault_reset), SpeedSetpoint=rpm), now)
-        if cycle % self.valve_period == 0:
-            s = cmd.sol
+        s = cmd.sol
+        if cycle % self.valve_period == 0 or s != self._sol_sent:  # cyclic, and at once on every change
+            self._sol_sent = s
             self._send(self._msg_valve, self._valve.encode(Sol1DT=int(s[0]), Sol2DT=int(s[1]), Sol3DT=int(s[2]),
                                                            Sol4DT=int(s[3])), now)
 

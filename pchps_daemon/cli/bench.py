@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 NAME = "bench"
 HELP = "benchmarks: plant real-time factor, control-loop timing"
@@ -13,15 +14,26 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("what", choices=("plant", "loop"))
     p.add_argument("--seconds", type=float, default=10.0, help="loop: how long to run")
     p.add_argument("--json", action="store_true", help="print JSON (always JSON for now)")
+    p.add_argument("--priority", type=int, default=0,
+                   help="loop: SCHED_FIFO priority for the loop, the press and cyclictest (0 = SCHED_OTHER)")
+    p.add_argument("--no-cyclictest", action="store_true", help="loop: skip the cyclictest comparison")
+    p.add_argument("--no-reference", action="store_true",
+                   help="plant: skip the solve_ivp reference comparison (needs SciPy, takes a few seconds)")
+    p.add_argument("--condition", type=int, choices=(1, 2, 3, 4), default=None,
+                   help="plant: Table 1 condition of the recorded cycle (default: the config's)")
 
 
 def execute(args: argparse.Namespace) -> int:
     if args.what == "plant":
         from ..evaluation.plant_bench import run_plant_bench
 
-        print(json.dumps(run_plant_bench(), indent=2))
+        print(json.dumps(run_plant_bench(args.condition, reference=not args.no_reference), indent=2))
         return 0
     from ..evaluation.loop_bench import run_loop_bench
 
-    print(json.dumps(run_loop_bench(args.seconds), indent=2))
+    if not 0 <= args.priority <= 99:
+        print(f"pchps bench loop: --priority {args.priority} out of range; allowed 0..99", file=sys.stderr)
+        return 2
+    print(json.dumps(run_loop_bench(args.seconds, priority=args.priority, cyclictest=not args.no_cyclictest),
+                     indent=2))
     return 0

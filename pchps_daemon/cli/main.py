@@ -10,9 +10,9 @@ import sys
 from collections.abc import Sequence
 
 from ..errors import PchpsError
-from . import bench, check, demo, evaluate, run
+from . import bench, check, cycle, demo, evaluate, jog, param, plot, record, reset, run, status, stop, watch
 
-COMMANDS = (run, demo, evaluate, bench, check)
+COMMANDS = (run, status, watch, jog, cycle, stop, reset, param, record, plot, demo, evaluate, bench, check)
 """Each module has NAME, HELP, add_arguments(parser) and execute(args) -> int."""
 
 

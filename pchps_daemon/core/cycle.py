@@ -6,6 +6,7 @@ safe override. The override is last, so nothing upstream can command against a l
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -20,19 +21,27 @@ from .model import DaemonState, Stage
 from .sequencer import Mode, Sequencer, Setpoint
 
 TELEMETRY_FIELDS = ("t", "stage", "ref_pos", "ref_vel", "y", "error", "v_est", "p1", "p2", "u",
-                    "drive_speed", "mode")
-"""Fixed columns of every telemetry row (SI units; u and drive_speed in rev/s)."""
+                    "drive_speed", "mode", "ctl_saturated", "ctl_u_unsat", "ctl_u_model", "ctl_u_feedback",
+                    "ctl_integral", "ctl_v_hat", "ctl_d_hat", "theta1", "theta2", "theta3")
+"""Fixed columns of every telemetry row (SI units; u and drive_speed in rev/s). The ``ctl_*`` and theta
+columns are the active controller's terms (0 in open loop): raw-command clipped flag, raw command, model /
+feed-forward part (AIRC ua, PIDFF u_ff), feedback part (AIRC us, PID p + d), integral state (AIRC I_s in
+m/s^2, PID integral in rev/s), observer velocity and disturbance, AIRC estimates theta1..3."""
+_CTL_KEYS = (("saturated", "saturated"), ("u_unsat", "u_unsat"), ("ua", "ff_term"), ("us", "fb_term"),
+             ("alpha2s2", "i_term"), ("v_hat", "v_meas"), ("d_hat", ""), ("theta1", ""), ("theta2", ""),
+             ("theta3", ""))
 
 
 @dataclass(frozen=True, slots=True)
 class Request:
-    kind: str  # "start" | "stop" | "reset"
+    kind: str  # "start" | "stop" | "reset" | "jog" | "jog_renew" | "jog_stop" | "config"
     condition: int | None = None
+    data: object = None  # jog: sequencer.JogRequest; config: a validated DaemonConfig
 
 
 class ControlCore:
     def __init__(self, cfg: DaemonConfig) -> None:
-        from .supervisor import Supervisor  # local: keeps import order simple for the settings module
+        from .supervisor import CycleContext, Supervisor  # local: keeps import order simple for settings
 
         self.cfg = cfg
         self.period_s = cfg.loop.period_s
@@ -40,7 +49,9 @@ class ControlCore:
         self.limits = CommandLimits(u_min=ctl.u_min_rps, u_max=ctl.u_max_rps, slew=ctl.slew_rps_per_s)
         self.controllers: dict[str, PositionController] = {}
         self.seq = Sequencer(cfg.cycle)
-        self.sup = Supervisor(cfg.limits, self.period_s)
+        self.sup = Supervisor(cfg.limits, self.period_s, cfg.cycle, cfg.control.model)
+        self.ctx = CycleContext()
+        self._fault_reset_pulse = False
         self.obs = KinematicObserver(20.0, self.period_s)
         self.cmd = Command()
         self.sp = Setpoint()
@@ -48,6 +59,7 @@ class ControlCore:
         self.active: PositionController | None = None
         self.row = [0.0] * len(TELEMETRY_FIELDS)
         self.requests: deque[Request] = deque(maxlen=64)
+        self.pending_cfg: DaemonConfig | None = None  # parameter changes waiting for standstill
         self.replies: deque[tuple[Request, bool, str]] = deque(maxlen=64)
         self.t = 0.0
         self._sol_t = 0.0
@@ -91,34 +103,63 @@ class ControlCore:
                     ok, msg = False, f"start refused: fault latched ({self.sup.active.code.name.lower()})" \
                         if self.sup.active else "start refused"
                 else:
-                    why = self.seq.start_cycle(t, req.condition)
+                    why = self._start_refused(req.condition, m) or self.seq.start_cycle(t, req.condition)
                     ok, msg = (why == ""), (why or "cycle started")
             elif req.kind == "stop":
                 self.seq.stop(t, self._u)
                 msg = "stopping"
             elif req.kind == "reset":
                 ok, msg = self.sup.reset(m, t)
+                self._fault_reset_pulse = True  # one FaultReset to the drive per request; it never enables
+            elif req.kind in ("jog", "jog_renew", "jog_stop", "config"):
+                ok, msg = self._operator_request(req, t, m)
             else:
                 ok, msg = False, f"unknown request {req.kind!r}"
             self.replies.append((req, ok, msg))
+
+    def _start_refused(self, condition: int | None, m: Measurements) -> str:
+        """Refused: a cycle ending outside the soft limits, or starting below the fast-down end ('' = fine)."""
+        from .sequencer import profile_for
+
+        cy, lim = self.cfg.cycle, self.cfg.limits
+        cond = cy.condition if condition is None else condition
+        if cond not in (0, 1, 2, 3, 4):
+            return ""  # the sequencer explains
+        y_fast_end = cy.slow_down_start_m - cy.brake_distance_m
+        if m.y > y_fast_end:
+            return (f"start refused: the slide is at {m.y * 1e3:.2f} mm, below the end of fast-down "
+                    f"({y_fast_end * 1e3:.1f} mm); jog it up first")
+        end = cy.slow_down_start_m + profile_for(cy, cond)[1]
+        if not lim.soft_min_m <= end <= lim.soft_max_m:
+            return (f"start refused: the cycle would end at {end * 1e3:.2f} mm, outside the soft limits "
+                    f"[{lim.soft_min_m * 1e3:.1f}, {lim.soft_max_m * 1e3:.1f}] mm")
+        return ""
 
     # -- the cycle ----------------------------------------------------------------------------------
     def step(self, t: float, m: Measurements) -> Command:
         self.t = t
         self._apply_requests(t, m)
+        if self.pending_cfg is not None and self.seq.stage is Stage.IDLE:
+            self.reconfigure(self.pending_cfg)
+        self.sup.filter_position(t, m)  # a spike is replaced by the last good sample before anything uses it
         v = self.obs.update(m.y)
         seq, sp, cmd = self.seq, self.sp, self.cmd
-        moving = seq.stage is not Stage.IDLE
-        ref_pos = sp.ref[0] if sp.mode is Mode.CLOSED_LOOP else None
-        self.sup.check(t, m, moving=moving, drive_expected=cmd.enable, ref_pos=ref_pos, ref_vel=sp.ref[1],
-                       v_est=v, sol_cmd=cmd.sol, sol_cmd_age_s=t - self._sol_t,
-                       enable_age_s=0.0 if self._enable_t is None else t - self._enable_t)
+        c = self.ctx  # what the press is acting on now: last cycle's command
+        c.stage, c.stage_elapsed_s = seq.stage, seq.stage_elapsed(t)
+        c.ref_pos = sp.ref[0] if sp.mode is Mode.CLOSED_LOOP else None
+        c.ref_vel, c.v_est, c.u_cmd, c.sol_cmd = sp.ref[1], v, cmd.speed_rps, cmd.sol
+        c.sol_cmd_age_s, c.drive_expected = t - self._sol_t, cmd.enable
+        c.enable_age_s = 0.0 if self._enable_t is None else t - self._enable_t
+        self.sup.check(t, m, c)
         level = self.sup.level
         if level is Level.SAFE_STOP:
             seq.abort(t)
         elif level is Level.CONTROLLED_STOP and seq.stage not in (Stage.IDLE, Stage.STOPPING):
-            seq.stop(t, self._u)
+            seq.stop(t, 0.0 if self.sup.pump_zero else self._u)
         changed = seq.step(t, m.y, v, m.p1, sp, self.period_s)
+        if seq.jog_expired:
+            seq.jog_expired = False
+            self.sup.raise_fault(FaultCode.JOG_LEASE_EXPIRED, f"jog stopped: {seq.jog_end_reason}", t)
         u = 0.0
         if sp.mode is Mode.CLOSED_LOOP:
             name = self.cfg.control.slow_down if seq.stage is Stage.SLOW_DOWN else self.cfg.control.hold
@@ -134,15 +175,22 @@ class ControlCore:
             self.active = None
             if sp.mode is Mode.OPEN_LOOP:
                 u = sp.speed_rps
+        if not math.isfinite(u):  # a NaN or inf from a controller must never reach the drive
+            self.sup.raise_fault(FaultCode.INTERNAL_ERROR, f"pump speed command {u!r} in {seq.stage.name.lower()}", t)
+            level, u = Level.SAFE_STOP, 0.0
+            seq.abort(t)
         # safe override last
         safe = level is Level.SAFE_STOP or sp.mode is Mode.SAFE
         sol = (False, False, False, False) if safe else sp.valves.as_tuple()
+        if seq.stage is Stage.STOPPING and sol[3]:  # a stop closes the gravity bypass at once: the balance
+            sol = (sol[0], sol[1], sol[2], False)  # valve brakes the slide while the pump ramps down
         if sol != cmd.sol:
             self._sol_t = t
         if safe:
             cmd.set_safe()
         else:
             cmd.enable, cmd.quick_stop, cmd.speed_rps, cmd.sol = True, False, u, sol
+        cmd.fault_reset, self._fault_reset_pulse = self._fault_reset_pulse and not cmd.enable, False
         if not cmd.enable:
             self._enable_t = None
         elif self._enable_t is None:
@@ -152,4 +200,45 @@ class ControlCore:
         r[0], r[1], r[2], r[3] = t, float(seq.stage), sp.ref[0], sp.ref[1]
         r[4], r[5], r[6], r[7], r[8] = m.y, (m.y - sp.ref[0]) if sp.mode is Mode.CLOSED_LOOP else 0.0, v, m.p1, m.p2
         r[9], r[10], r[11] = cmd.speed_rps, m.drive_speed_rps, float(sp.mode)
+        tel = self.active.telemetry() if self.active is not None else None
+        for i, (ka, kb) in enumerate(_CTL_KEYS, 12):
+            r[i] = tel.get(ka, tel.get(kb, 0.0)) if tel is not None else 0.0
         return cmd
+
+    # -- operator requests: jog and parameter changes (issue 7) ------------------------------------
+    def _operator_request(self, req: Request, t: float, m: Measurements) -> tuple[bool, str]:
+        from .sequencer import JogRequest
+
+        seq = self.seq
+        if req.kind == "jog":
+            if self.sup.level is not None:
+                act = self.sup.active
+                return False, f"jog refused: fault latched ({act.code.name.lower() if act else '?'}); reset first"
+            if not isinstance(req.data, JogRequest):
+                return False, "jog request without its JogRequest"
+            return seq.start_jog(t, m.y, req.data, self.cfg)
+        if req.kind == "jog_renew":
+            return seq.renew_jog(t, self.cfg.jog.lease_s)
+        if req.kind == "jog_stop":
+            if seq.stage is not Stage.JOG:
+                return True, f"no jog running (press in {seq.stage.name.lower()})"
+            seq.end_jog(t, "released by the operator")
+            return True, "jog released: stopping"
+        if not isinstance(req.data, DaemonConfig):
+            return False, "config request without its DaemonConfig"
+        if seq.stage is Stage.IDLE:
+            self.reconfigure(req.data)
+            return True, "applied now (standstill)"
+        self.pending_cfg = req.data
+        return True, f"applies at standstill: the press is in {seq.stage.name.lower()}"
+
+    def reconfigure(self, cfg: DaemonConfig) -> None:
+        """Take new cycle, control, limit and jog settings (only at standstill; bus and loop need a restart)."""
+        old, self.cfg, self.pending_cfg = self.cfg, cfg, None
+        self.seq.cfg = cfg.cycle
+        self.sup.lim, self.sup.cycle, self.sup.model = cfg.limits, cfg.cycle, cfg.control.model
+        ctl = cfg.control
+        self.limits = CommandLimits(u_min=ctl.u_min_rps, u_max=ctl.u_max_rps, slew=ctl.slew_rps_per_s)
+        if ctl != old.control:  # controllers are rebuilt with the new gains (adaptation starts again)
+            self.controllers.clear()
+            self.active = None

@@ -36,7 +36,8 @@ class Measurements:
     age: dict[str, int] = field(default_factory=lambda: dict.fromkeys(SOURCES, 1_000_000))
     # frames dropped by the adapter (bad CRC, length, counter, range), cumulative
     frames_rejected: int = 0
-    bus_error: str = ""  # non-empty while the adapter sees the bus as broken
+    bus_error: str = ""  # non-empty while the adapter sees the bus as broken (bus-off, interface down)
+    bus_error_passive: bool = False  # the controller reported error-passive (frames still flow)
 
     def fresh(self, source: str, max_age: int) -> bool:
         return self.age[source] <= max_age

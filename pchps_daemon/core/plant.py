@@ -13,13 +13,20 @@ State vector (``STATE_NAMES``): y, v, p0, p1, p2, n, n_ref, i_pi, z, s1..s4 (SI;
 Integration. The orifice laws in their linear region and the LuGre bristle are stiff (``beta/V*G`` up to
 ~1e5 1/s), so plain explicit RK4 would need microsecond steps. :meth:`Plant.step` uses a staggered,
 linearly-implicit scheme with a fixed substep: the slide velocity is advanced first (bristle state by implicit
-Euler, velocity-proportional forces implicit), then the position, then each oil volume's pressure by one
-linearly-implicit Euler step in its own pressure (net flow linearised in that pressure, neighbours at the
-old value). Velocity-then-pressure ordering makes the oil-column oscillation symplectic (no artificial growth
-or decay), and the own-pressure implicit step is stable for any valve conductance. The substep only has to
+Euler, velocity-proportional forces implicit), then the position, then the three pressures together by one
+linearly-implicit Euler step: every valve and leakage flow is linearised in the pressures at both its ends
+and the 3x3 system ``(V_i/(beta_i h) + G_i) dp_i - sum_j g_ij dp_j = q_i`` is solved exactly. Solving the
+nodes together matters: updating them one after another loses ``g h dp/dt`` of flow across the stiff valve-10
+orifice every substep (0.04 mm of stroke and 10 % of the cap pressure against the reference before this
+was fixed). Velocity-then-pressure ordering makes the oil-column oscillation symplectic (no artificial growth
+or decay), and the implicit pressure step is stable for any valve conductance. The substep only has to
 resolve the 50-110 Hz oil-column and end-stop modes. The loop is written with local floats because it runs
 at 1 kHz in CPython; :func:`derivatives` states the same model plainly (via :mod:`.hydraulics`) for
-reference integrators, and the tests check the two against each other.
+reference integrators (``tests/plant/test_reference.py``: SciPy ``solve_ivp`` LSODA/Radau, the textbook
+natural frequency, hand-derived steady states; ``pchps bench plant`` prints the comparison).
+
+The power stage of the drive can be off (``PlantInputs.drive_enabled`` False: DISABLED, READY, FAULT, STO):
+then the motor has no torque and coasts against the pump torque and its drag.
 """
 
 from __future__ import annotations
@@ -77,7 +84,7 @@ _DIST_KINDS = {"none": 0, "step": 1, "sine": 2, "random_walk": 3}
 @dataclass(slots=True)
 class PlantInputs:
     speed_cmd_rps: float = 0.0  # speed setpoint reaching the motor's speed loop (drive logic already applied)
-    drive_enabled: bool = False  # False: the motor brakes to zero at its accel limit and holds
+    drive_enabled: bool = False  # power stage on; False: no motor torque, the motor coasts (pump load + drag)
     sol: tuple[bool, bool, bool, bool] = (False, False, False, False)  # 1DT..4DT energised
 
 
@@ -144,16 +151,20 @@ def derivatives(t: float, x: np.ndarray, inputs: PlantInputs, params: PlantParam
     t1, t2, t3, t4 = solenoid_targets(inputs.sol, faults.stuck)
     ds = [(tg - s) / (c.tau_on if tg > s else c.tau_off) for tg, s in ((t1, s1), (t2, s2), (t3, s3), (t4, s4))]
     # drive
-    u = inputs.speed_cmd_rps if inputs.drive_enabled else 0.0
-    n_cmd = min(max(u, -c.n_max), c.n_max)
-    a_ref = min(max(c.w_s * (n_cmd - nr), -c.a_n), c.a_n)
-    e = nr - n
-    tc = c.j2pi * a_ref + c.kp * e + ip
-    tm = min(max(tc, -c.t_max), c.t_max)
-    wind = (tc > c.t_max and e > 0.0) or (tc < -c.t_max and e < 0.0)
-    dip = 0.0 if wind else c.ki * e
     tl = pump_torque(c, n, p1 if c.locked else p0)
-    dn = (tm - tl - c.b_m2pi * n) / c.j2pi
+    if inputs.drive_enabled:
+        n_cmd = min(max(inputs.speed_cmd_rps, -c.n_max), c.n_max)
+        a_ref = min(max(c.w_s * (n_cmd - nr), -c.a_n), c.a_n)
+        e = nr - n
+        tc = c.j2pi * a_ref + c.kp * e + ip
+        tm = min(max(tc, -c.t_max), c.t_max)
+        wind = (tc > c.t_max and e > 0.0) or (tc < -c.t_max and e < 0.0)
+        dip = 0.0 if wind else c.ki * e
+        dn = (tm - tl - c.b_m2pi * n) / c.j2pi
+    else:  # power stage off: no torque, the reference follows the coasting rotor (bumpless re-enable);
+        # Plant.step also clears the PI integrator here, f holds it (a discrete reset, not a rate)
+        dn = (-tl - c.b_m2pi * n) / c.j2pi
+        a_ref, dip = dn, 0.0
     # slide
     if c.fric:
         r = v / c.v_s
@@ -252,7 +263,8 @@ class Plant:
         c = self._c
         f = self.faults
         # ---- held inputs
-        u = inputs.speed_cmd_rps if inputs.drive_enabled else 0.0
+        enabled = inputs.drive_enabled
+        u = inputs.speed_cmd_rps if enabled else 0.0
         n_max = c.n_max
         n_cmd = n_max if u > n_max else (-n_max if u < -n_max else u)
         t1, t2, t3, t4 = solenoid_targets(inputs.sol, f.stuck)
@@ -279,6 +291,8 @@ class Plant:
         # ---- state to locals
         y, v, p0, p1, p2, n = self.y, self.v, self.p0, self.p1, self.p2, self.motor_speed_rps
         nr, ip, z = self._nr, self._ip, self._z
+        if not enabled:
+            ip = 0.0  # the drive clears its speed integrator while the power stage is off
         s1, s2, s3, s4 = self.spool
         t = self.t
         tm = qp = q_rv = q_bv = q_pf = x_pf = fw = fd = 0.0
@@ -301,25 +315,28 @@ class Plant:
                 if -1e-9 < s4 - t4 < 1e-9:
                     s4 = t4
             # -- drive: E4 reference (exact first order, ramp-limited), PI on J, torque limit
-            dnr = (n_cmd - nr) * one_m_ews
-            if dnr > ramp:
-                dnr = ramp
-            elif dnr < -ramp:
-                dnr = -ramp
-            nr += dnr
-            e = nr - n
-            tc = j2pi * dnr * inv_h + kp * e + ip
-            if tc > tmax:
-                tm = tmax
-                if e <= 0.0:
-                    ip += hki * e
-            elif tc < -tmax:
-                tm = -tmax
-                if e >= 0.0:
+            if enabled:
+                dnr = (n_cmd - nr) * one_m_ews
+                if dnr > ramp:
+                    dnr = ramp
+                elif dnr < -ramp:
+                    dnr = -ramp
+                nr += dnr
+                e = nr - n
+                tc = j2pi * dnr * inv_h + kp * e + ip
+                if tc > tmax:
+                    tm = tmax
+                    if e <= 0.0:
+                        ip += hki * e
+                elif tc < -tmax:
+                    tm = -tmax
+                    if e >= 0.0:
+                        ip += hki * e
+                else:
+                    tm = tc
                     ip += hki * e
             else:
-                tm = tc
-                ip += hki * e
+                tm = 0.0
             po = p1 if locked else p0
             if check:
                 w = n * inv_nz
@@ -327,6 +344,8 @@ class Plant:
             else:
                 tl = dtq * po * (1.0 + (inv_eta - 1.0) * math.tanh(n * inv_nz))
             n += hj * (tm - tl - bm * n)
+            if not enabled:
+                nr = n
             # -- slide: bristles by implicit Euler, velocity-proportional forces implicit
             if fric:
                 r = v * inv_vs
@@ -409,6 +428,7 @@ class Plant:
             g1 = ci + ce
             q2 = qi - ce * p2 - bl * p2
             g2 = ci + ce + bl
+            g01 = g02 = 0.0
             if locked:
                 q1 += qp
                 g1 += gp
@@ -437,6 +457,7 @@ class Plant:
                     q1 += q
                     g0 += gg
                     g1 += gg
+                    g01 = gg
                 if s2 > 0.0:  # valve 10, 2DT: P -> check of valve 11 -> B, and A -> T
                     k = kdv * s2
                     dp = p0 - p2 - dpchk
@@ -451,6 +472,7 @@ class Plant:
                         q2 += q
                         g0 += gg
                         g2 += gg
+                        g02 = gg
                     dp = p1
                     if dp >= dptr:
                         rr = sqrt(dp)
@@ -512,16 +534,34 @@ class Plant:
                         q = gg * dp
                     q2 -= q
                     g2 += gg
-                kk = h * b0 / v0p
-                p0 += kk * q0 / (1.0 + kk * g0)
+            # -- pressures: one linearly-implicit Euler step of the coupled nodes,
+            #    (V_i/(beta_i h) + G_i) dp_i - sum_j g_ij dp_j = q_i, solved exactly (3x3, symmetric):
+            #    flows between nodes (valve 10 paths, cross-piston leakage) stay conservative
+            r1 = q1 - a1 * v
+            r2 = q2 + a2 * v
+            m11 = vol1 * inv_h / b1 + g1
+            m22 = vol2 * inv_h / b2 + g2
+            m12 = -ci
+            if not locked:
+                m00 = v0p * inv_h / b0 + g0
+                f1 = g01 / m00
+                f2 = g02 / m00
+                m11 -= f1 * g01
+                m12 -= f1 * g02
+                m22 -= f2 * g02
+                r1 += f1 * q0
+                r2 += f2 * q0
+            f12 = m12 / m11
+            d2 = (r2 - f12 * r1) / (m22 - f12 * m12)
+            d1 = (r1 - m12 * d2) / m11
+            if not locked:
+                p0 += (q0 + g01 * d1 + g02 * d2) / m00
                 if p0 < pvap:
                     p0 = pvap
-            kk = h * b1 / vol1
-            p1 += kk * (q1 - a1 * v) / (1.0 + kk * g1)
+            p1 += d1
             if p1 < pvap:
                 p1 = pvap
-            kk = h * b2 / vol2
-            p2 += kk * (q2 + a2 * v) / (1.0 + kk * g2)
+            p2 += d2
             if p2 < pvap:
                 p2 = pvap
             t += h

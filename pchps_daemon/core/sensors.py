@@ -23,10 +23,13 @@ class SensorParams:
     pressure_resolution_pa: float = param(1e3, "Pa", 0.0, 1e5, lo_open=True,
                                           doc="pressure transducer resolution (1 kPa = 0.001 MPa)")
     pressure_noise_pa: float = param(5e3, "Pa", 0.0, 1e6, doc="white noise, 1 sigma")
+    pressure_max_pa: float = param(40e6, "Pa", 1e6, 6e7, source="spec",
+                                   doc="top of the pressure transducers' range (0-40 MPa): readings saturate here")
 
 
 class _Quantiser:
-    """Noise then quantisation; ``frozen`` repeats the last value, ``offset`` adds a bias (fault injection)."""
+    """Noise then quantisation; ``frozen`` repeats the last value, ``hold`` (not None) reports that value,
+    ``offset`` adds a bias (fault injection)."""
 
     def __init__(self, resolution: float, noise: float, rng: np.random.Generator) -> None:
         self.resolution = resolution
@@ -34,11 +37,14 @@ class _Quantiser:
         self.rng = rng
         self.offset = 0.0
         self.frozen = False
+        self.hold: float | None = None
         self._last = 0.0
 
     def measure(self, true_value: float) -> float:
         if self.frozen:
             return self._last
+        if self.hold is not None:
+            return self.hold
         x = true_value + self.offset
         if self.noise > 0.0:
             x += self.noise * float(self.rng.standard_normal())

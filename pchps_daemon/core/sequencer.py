@@ -8,14 +8,21 @@ Cycle (paper section 2.1, spec section 5.2):
     IDLE -start-> FAST_DOWN -y near changeover-> TRANSFER -slide settled-> SLOW_DOWN -profile done->
     HOLD -hold time-> DECOMPRESS -p1 low-> FAST_UP -at top-> IDLE
 A stop request from any moving stage goes to STOPPING (pump ramps to zero, valves off) then IDLE.
+
+Jog (hold-to-run, spec of issue 7): IDLE -jog-> JOG -released / arrived / lease expired-> STOPPING -> IDLE.
+JOG drives the pump open loop at the jog speed converted by the nominal model (down: 1DT, A1/D; up: 2DT,
+A2/D), ramped at the jog acceleration, and brakes so that it stops at its end point: the asked distance, or
+the soft limit minus a margin, whichever is nearer. The lease is the client's: unless renewed within
+``jog.lease_s`` the jog stops by itself and :attr:`Sequencer.jog_expired` tells the core to latch the fault.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import IntEnum
 
-from ..settings import CycleSettings
+from ..settings import CycleSettings, DaemonConfig
 from .model import STAGE_VALVES, VALVES_OFF, Stage, Valves
 from .trajectory import SCurve, SCurveLimits, table1
 
@@ -35,6 +42,17 @@ class Setpoint:
     target_m: float = 0.0  # end of the slow-down profile (for the final-error figure)
 
 
+@dataclass(frozen=True, slots=True)
+class JogRequest:
+    direction: int  # +1 down (pressing direction), -1 up
+    speed_m_s: float | None = None  # None: the configured default; capped by the reduced speed
+    distance_m: float | None = None  # None: until released or at the soft limit
+
+
+JOG_DOWN_VALVES = Valves(sol1=True)  # pump -> cap
+JOG_UP_VALVES = Valves(sol2=True)  # pump -> rod, cap -> tank through valve 10
+
+
 TRANSITIONS: frozenset[tuple[Stage, Stage]] = frozenset({
     (Stage.IDLE, Stage.FAST_DOWN),
     (Stage.FAST_DOWN, Stage.TRANSFER),
@@ -44,6 +62,7 @@ TRANSITIONS: frozenset[tuple[Stage, Stage]] = frozenset({
     (Stage.DECOMPRESS, Stage.FAST_UP),
     (Stage.FAST_UP, Stage.IDLE),
     (Stage.STOPPING, Stage.IDLE),
+    (Stage.IDLE, Stage.JOG),
     *((s, Stage.STOPPING) for s in Stage if s not in (Stage.IDLE, Stage.STOPPING)),
     *((s, Stage.IDLE) for s in Stage if s is not Stage.IDLE),  # abort to safe state (faults)
 })
@@ -67,6 +86,17 @@ class Sequencer:
         self.cycles_done = 0
         self._stop_speed = 0.0
         self._stop_valves = VALVES_OFF
+        # jog state
+        self.jog_dir = 0
+        self.jog_speed_m_s = 0.0
+        self.jog_end_m = 0.0
+        self.jog_v = 0.0  # present commanded slide speed magnitude, m/s
+        self.jog_lease_until = 0.0
+        self.jog_expired = False  # set when a lease ran out; the core latches the fault and clears it
+        self.jog_end_reason = ""
+        self._jog_accel = 0.0
+        self._jog_tol = 0.0
+        self._jog_rps_per_m_s = 0.0
 
     # -- requests ---------------------------------------------------------------------------------
     def start_cycle(self, t: float, condition: int | None = None) -> str:
@@ -87,7 +117,8 @@ class Sequencer:
         if self.stage in (Stage.IDLE, Stage.STOPPING):
             return
         self._stop_speed = speed_now
-        self._stop_valves = STAGE_VALVES.get(self.stage, VALVES_OFF)
+        self._stop_valves = self._jog_valves() if self.stage is Stage.JOG else STAGE_VALVES.get(self.stage,
+                                                                                              VALVES_OFF)
         self._enter(Stage.STOPPING, t)
 
     def abort(self, t: float) -> None:
@@ -95,6 +126,72 @@ class Sequencer:
         if self.stage is not Stage.IDLE:
             self._enter(Stage.IDLE, t)
         self.profile = None
+
+    def start_jog(self, t: float, y: float, req: JogRequest, cfg: DaemonConfig) -> tuple[bool, str]:
+        """Begin a hold-to-run jog from position ``y``; returns (accepted, what happens or why not)."""
+        if self.stage is not Stage.IDLE:
+            return False, f"a jog can only start in idle, the press is in {self.stage.name.lower()}"
+        if req.direction not in (1, -1):
+            return False, f"jog direction {req.direction} is not allowed; expected +1 (down) or -1 (up)"
+        jog, lim, model = cfg.jog, cfg.limits, cfg.control.model
+        asked = jog.speed_default_m_s if req.speed_m_s is None else req.speed_m_s
+        if not (math.isfinite(asked) and asked > 0.0):
+            return False, f"jog speed {asked!r} m/s is not allowed; expected above 0"
+        speed = min(asked, jog.speed_max_m_s)
+        lo, hi = lim.soft_min_m + jog.limit_margin_m, lim.soft_max_m - jog.limit_margin_m
+        end = hi if req.direction > 0 else lo
+        if req.distance_m is not None:
+            if not (math.isfinite(req.distance_m) and req.distance_m > 0.0):
+                return False, f"jog distance {req.distance_m!r} m is not allowed; expected above 0"
+            end = min(end, y + req.distance_m) if req.direction > 0 else max(end, y - req.distance_m)
+        togo = (end - y) * req.direction
+        if togo <= jog.arrive_tolerance_m:
+            side = "bottom" if req.direction > 0 else "top"
+            return False, (f"jog {'down' if req.direction > 0 else 'up'} refused: at the {side} soft limit "
+                           f"(y = {y * 1e3:.3f} mm, limit {(hi if req.direction > 0 else lo) * 1e3:.3f} mm "
+                           f"with the {jog.limit_margin_m * 1e3:g} mm margin)")
+        area = model.area_cap if req.direction > 0 else model.area_rod
+        self.jog_dir, self.jog_speed_m_s, self.jog_end_m, self.jog_v = req.direction, speed, end, 0.0
+        self.jog_lease_until = t + jog.lease_s
+        self.jog_expired = False
+        self.jog_end_reason = ""
+        self._jog_accel, self._jog_tol = jog.accel_m_s2, jog.arrive_tolerance_m
+        self._jog_rps_per_m_s = area / model.pump_displacement
+        self._enter(Stage.JOG, t)
+        capped = f" (capped from {asked * 1e3:g} mm/s: reduced speed)" if asked > speed else ""
+        return True, (f"jog {'down' if req.direction > 0 else 'up'} at {speed * 1e3:g} mm/s{capped}, "
+                      f"at most to {end * 1e3:.3f} mm")
+
+    def renew_jog(self, t: float, lease_s: float) -> tuple[bool, str]:
+        if self.stage is not Stage.JOG:
+            why = f" ({self.jog_end_reason})" if self.jog_end_reason else ""
+            return False, f"no jog is running{why}; the press is in {self.stage.name.lower()}"
+        self.jog_lease_until = t + lease_s
+        return True, "lease renewed"
+
+    def end_jog(self, t: float, reason: str) -> None:
+        """Released, arrived or expired: ramp the pump down on the jog's valves, then idle."""
+        if self.stage is Stage.JOG:
+            self.jog_end_reason = reason
+            self.stop(t, self.jog_v * self._jog_rps_per_m_s)
+
+    def _jog_valves(self) -> Valves:
+        return JOG_DOWN_VALVES if self.jog_dir > 0 else JOG_UP_VALVES
+
+    def _jog_step(self, t: float, y: float, period_s: float) -> None:
+        if t > self.jog_lease_until:
+            self.jog_expired = True
+            self.end_jog(t, f"lease expired: not renewed for {t - self.jog_lease_until:.3f} s past its end")
+            return
+        togo = (self.jog_end_m - y) * self.jog_dir
+        if togo <= self._jog_tol:
+            self.end_jog(t, f"arrived at {y * 1e3:.3f} mm")
+            return
+        # brake so the ramp-down ends on the end point: v <= sqrt(2 a (togo - tol))
+        v_brake = math.sqrt(2.0 * self._jog_accel * max(0.0, togo - self._jog_tol))
+        target = min(self.jog_speed_m_s, v_brake)
+        dv = self._jog_accel * period_s
+        self.jog_v = min(target, self.jog_v + dv) if target >= self.jog_v else max(target, self.jog_v - dv)
 
     # -- the cycle --------------------------------------------------------------------------------
     def _enter(self, stage: Stage, t: float) -> None:
@@ -128,6 +225,8 @@ class Sequencer:
             self._enter(Stage.IDLE, t)
         elif st is Stage.STOPPING and elapsed >= self._stop_time():
             self._enter(Stage.IDLE, t)
+        elif st is Stage.JOG:
+            self._jog_step(t, y, period_s)
         self._fill(t, y, sp)
         return self.stage is not before
 
@@ -163,6 +262,10 @@ class Sequencer:
             frac = min(1.0, max(0.0, (y - c.top_m) / c.fast_up_slow_zone_m))
             sp.mode = Mode.OPEN_LOOP
             sp.speed_rps = c.fast_up_min_speed_rps + frac * (c.fast_up_speed_rps - c.fast_up_min_speed_rps)
+        elif st is Stage.JOG:
+            sp.mode = Mode.OPEN_LOOP
+            sp.valves = self._jog_valves()
+            sp.speed_rps = self.jog_v * self._jog_rps_per_m_s
         elif st is Stage.STOPPING:
             elapsed = t - self.stage_t0
             ramp = max(0.0, abs(self._stop_speed) - 200.0 * elapsed)

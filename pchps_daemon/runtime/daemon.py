@@ -8,7 +8,10 @@ link, loop; shutdown in reverse, with the safe-state frames sent before the bus 
 
 from __future__ import annotations
 
+import gc
 import logging
+import queue
+import sys
 import threading
 import time
 from typing import Any
@@ -20,10 +23,10 @@ from ..canbus.bus import open_bus
 from ..canbus.codec import Codec
 from ..canbus.link import DaemonLink
 from ..core.cycle import TELEMETRY_FIELDS, ControlCore, Request
-from ..core.faults import FaultCode
+from ..core.faults import Fault, FaultCode, Level
 from ..core.feedback import SOURCES, Command, Measurements
 from ..settings import DaemonConfig
-from .scheduler import PeriodicThread
+from .scheduler import PeriodicThread, Ring, prefaulted
 
 log = logging.getLogger("pchps.daemon")
 
@@ -33,7 +36,7 @@ class Telemetry:
 
     def __init__(self, seconds: float, period_s: float) -> None:
         self.rows = max(1000, int(seconds / period_s))
-        self.buf = np.zeros((self.rows, len(TELEMETRY_FIELDS)), dtype=np.float64)
+        self.buf = prefaulted((self.rows, len(TELEMETRY_FIELDS)), np.float64)  # no page faults in the loop
         self.n = 0  # rows written in total
 
     def write(self, row: list[float]) -> None:
@@ -67,15 +70,26 @@ class Daemon:
         self.link.status_period = max(1, round(self.codec.cycle_ms["DaemonStatus"] / 1e3 / period))
         self.core = ControlCore(cfg)
         self.telemetry = Telemetry(telemetry_seconds, period)
+        # Phase-lock to the position frame only when one arrives per cycle (see scheduler.PhaseLock).
+        align = cfg.loop.align_to_position and abs(self.codec.cycle_ms["PositionFeedback"] / 1e3 - period) < 1e-9
         self.loop = PeriodicThread("pchps-loop", period, self._cycle, timer_slack_ns=cfg.loop.timer_slack_ns,
-                                   fifo_priority=cfg.loop.realtime_priority)
+                                   fifo_priority=cfg.loop.realtime_priority,
+                                   phase_ref=self._position_arrival if align else None,
+                                   phase_margin_s=cfg.loop.align_margin_s)
         self.cycle_index = 0
         self.internal_errors = 0
         self.last_internal_error = ""
         self._lock = threading.Lock()  # guards request/reply matching between client threads
         self._safe = Command()
-        self.latency_ns: list[int] = []  # position frame in -> command out, newest 10000
+        self.latency = Ring()  # position frame in (host receive time) -> servo command sent, ns
+        self._pos_arrival_ns = 0  # monotonic receive time of the newest position frame (0: none usable)
+        self.unstamped_frames = 0  # position frames without a usable bus timestamp
+        self._pos_stamp = 0.0
+        self._frozen = False
+        self._switch_prev = 0.0
         self._closed = False
+        self._log_q: queue.SimpleQueue[Fault | None] = queue.SimpleQueue()
+        self._log_thread = threading.Thread(target=self._log_faults, name="pchps-fault-log", daemon=True)
 
     # -- the cycle (loop thread) --------------------------------------------------------------------
     def _cycle(self, now: float) -> None:
@@ -92,13 +106,29 @@ class Daemon:
             cmd = self._safe
             cmd.set_safe()
         link.send_command(cmd, self.cycle_index, now)
-        rx = link.position_rx_ns
-        if rx:
-            lat = time.monotonic_ns() - rx
-            if lat < 50_000_000:
-                self.latency_ns.append(lat)
-                if len(self.latency_ns) > 20000:
-                    del self.latency_ns[:10000]
+        if core.sup.has_new:  # faults go to the log after the safe command is on the bus (rare: once per fault)
+            for f in core.sup.take_new():
+                # Not logged here: a log write can block (stderr pipe to a slow journald) and would stall
+                # the loop. SimpleQueue.put never blocks; the log thread formats and writes.
+                self._log_q.put(f)
+        if link.position_rx_ns:  # a new position frame was used in this cycle
+            out = time.monotonic_ns()
+            stamp = link.position_stamp
+            rx = 0
+            if stamp and stamp != self._pos_stamp:
+                # python-can stamps frames with wall-clock time when they reach the host (SocketCAN: the
+                # kernel; virtual: the sender's send()); map it onto the monotonic clock at this instant.
+                self._pos_stamp = stamp
+                rx = round(stamp * 1e9) - (time.time_ns() - out)
+                if not 0 <= out - rx < 1_000_000_000:
+                    rx = 0  # a stamp from some other clock (adapter hardware time, another epoch)
+            if rx:
+                self.latency.add(out - rx)
+            else:
+                # No usable arrival time: no latency figure rather than a wrong one, and no phase reference
+                # (locking onto our own poll time would push the grid later every cycle).
+                self.unstamped_frames += 1
+            self._pos_arrival_ns = rx
             link.position_rx_ns = 0
         if self.cycle_index % link.status_period == 0:
             act = core.sup.active
@@ -108,7 +138,31 @@ class Daemon:
         self.cycle_index += 1
 
     # -- lifecycle ----------------------------------------------------------------------------------
+    def _log_faults(self) -> None:
+        while (f := self._log_q.get()) is not None:
+            log.log(logging.WARNING if f.level > Level.WARNING else logging.INFO, "fault %d %s (%s) at %.3f s: %s",
+                    int(f.code), f.code.name.lower(), f.level.name.lower(), f.t, f.message)
+
+    def _position_arrival(self) -> int:
+        return self._pos_arrival_ns
+
     def start(self) -> None:
+        # Everything built so far (codec tables, numpy, cantools, config) lives for the whole run:
+        # collect once, then freeze it into the permanent generation so no later collection scans it.
+        # A full collection of the start-up heap takes 5-11 ms (notes); after freeze the cycle's own
+        # garbage (a few dicts and floats per frame) is all a collection ever sees, well under 100 us.
+        if not self._frozen:
+            gc.collect()
+            gc.freeze()
+            self._frozen = True
+        # The loop thread waking up must take the GIL from whichever thread holds it (control socket,
+        # status, recorder). CPython asks the holder to let go only after the switch interval, 5 ms by
+        # default: five lost cycles. A tenth of the period bounds that wait; it costs nothing while no
+        # other thread wants the GIL. (C calls that hold the GIL, e.g. numpy over big arrays, are not
+        # interrupted at all: status views therefore compute over short windows.)
+        self._switch_prev = sys.getswitchinterval()
+        sys.setswitchinterval(min(self._switch_prev, self.cfg.loop.period_s / 10))
+        self._log_thread.start()
         self.loop.start()
 
     def close(self) -> None:
@@ -117,17 +171,28 @@ class Daemon:
             return
         self._closed = True
         self.loop.stop()
+        if self._log_thread.is_alive():
+            for f in self.core.sup.take_new():  # raised in the last cycles, not yet handed over
+                self._log_q.put(f)
+            self._log_q.put(None)
+            self._log_thread.join(1.0)
         safe = Command()
         now = time.monotonic()
         for k in range(3):
             self.link.send_command(safe, k * self.link.valve_period, now)
         if self._own_bus:
             self.bus.shutdown()
+        if self._switch_prev:
+            sys.setswitchinterval(self._switch_prev)
+        if self._frozen:
+            gc.unfreeze()  # let a test suite or an embedding process reclaim what this daemon held
+            self._frozen = False
 
     # -- requests from other threads ----------------------------------------------------------------
-    def request(self, kind: str, condition: int | None = None, timeout: float = 1.0) -> tuple[bool, str]:
+    def request(self, kind: str, condition: int | None = None, timeout: float = 1.0,
+                data: object = None) -> tuple[bool, str]:
         """Hand a request to the loop and wait for its answer (applied at the next cycle start)."""
-        req = Request(kind, condition)
+        req = Request(kind, condition, data)
         with self._lock:
             self.core.submit(req)
             deadline = time.monotonic() + timeout
@@ -151,6 +216,38 @@ class Daemon:
             time.sleep(0.01)
         return False
 
+    def missing_sources(self) -> list[str]:
+        return [s for s in SOURCES if not self.meas.fresh(s, self.cfg.limits.stale_cycles)]
+
+    def loop_health(self, last: int | None = 2048) -> dict[str, Any]:
+        """Timing of the control loop: lateness, compute, latency, lost cycles, CPU, scheduling.
+
+        Percentiles over the newest ``last`` cycles (default ~2 s: ~0.15 ms of GIL for all of them;
+        None: the whole 65536-cycle ring, ~5 ms of GIL, only for reports after the run)."""
+        loop = self.loop
+        h: dict[str, Any] = dict(loop.stats.summary(last))
+        h["latency_us"] = self.latency.summary(50, 99, 99.9, last=last)
+        h["latency_unstamped_frames"] = self.unstamped_frames
+        cpu = getattr(loop, "cpu_seconds", lambda: None)()
+        started = getattr(loop, "started_ns", 0)
+        if cpu is not None and started:
+            h["cpu_percent"] = round(100.0 * cpu / max(1e-9, (time.monotonic_ns() - started) / 1e9), 2)
+        h["scheduling"] = loop.sched_note or f"SCHED_FIFO {self.cfg.loop.realtime_priority}"
+        phase = getattr(loop, "phase", None)
+        h["phase_lock"] = phase.summary() if phase is not None else None
+        return h
+
+    def status_line(self) -> str:
+        """One line for systemd's STATUS= and log lines: stage, state, fault, loop health."""
+        core = self.core
+        act = core.sup.active
+        st = self.loop.stats
+        p99 = st.summary(1000)["lateness_us"]["p99"]  # type: ignore[index]
+        late = "-" if p99 is None else f"{p99:.0f}us"
+        fault = act.code.name.lower() if act else "none"
+        return (f"{core.seq.stage.name.lower()} {core.state.name.lower()} fault={fault} "
+                f"late_p99={late} overruns={st.overruns} lost={st.lost_cycles}")
+
     def status(self) -> dict[str, Any]:
         core, m = self.core, self.meas
         act = core.sup.active
@@ -167,6 +264,6 @@ class Daemon:
             "cycles_done": core.seq.cycles_done,
             "frames_rejected": m.frames_rejected,
             "rejected_by_reason": dict(self.link.rejected),
-            "loop": self.loop.stats.summary(),
+            "loop": self.loop_health(),
             "internal_errors": self.internal_errors,
         }

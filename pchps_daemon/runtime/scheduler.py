@@ -1,12 +1,24 @@
 """Fixed-period execution on absolute deadlines, with the figures to prove it.
 
-Why a thread with ``clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)`` and not asyncio: asyncio's
-epoll timers round up to whole milliseconds, so a 1 kHz ``call_at`` loop wakes ~0.6 ms late at p50;
-an absolute-deadline sleep in its own thread wakes within the OS's own latency (~50-90 us), and
-absolute deadlines never drift. The sleep goes through ctypes so the GIL is released while waiting.
-The thread lowers its timer slack (prctl PR_SET_TIMERSLACK) and may ask for SCHED_FIFO where the
-service is allowed it. A cycle whose deadline has already passed by more than one period is *lost*:
-the schedule skips ahead rather than bursting to catch up (a burst would send stale commands).
+Mechanism, and why (figures from the 2-core development VM, see ``pchps bench loop``):
+
+- A dedicated thread sleeping with ``clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)``, not asyncio:
+  asyncio's epoll timers round up to whole milliseconds, so a 1 kHz ``call_at`` loop wakes ~0.6 ms late
+  at p50; the absolute-deadline sleep wakes within the OS's own latency (the same as cyclictest's, which
+  uses the same call), and absolute deadlines never drift. The sleep goes through ctypes so the GIL is
+  released while waiting. Everything else talks to the loop through queues and snapshots (daemon.py).
+- Timer slack 1 us (prctl PR_SET_TIMERSLACK; the default 50 us lets the kernel defer the wake-up).
+- SCHED_FIFO for this thread only, when configured and allowed: under load it is what keeps lateness at
+  the OS's level (without it a busy neighbour costs whole cycles).
+- A missed deadline is never caught up in a burst (that would send stale commands): whole periods that
+  passed are skipped and counted as *lost*; a cycle whose compute exceeds the period is an *overrun*.
+- Optional phase lock to a reference frame (PhaseLock): the deadline grid moves, by small counted steps,
+  to just after the position frame's arrival, so the frame-in -> command-out latency is lateness +
+  compute + a margin instead of up to a whole period.
+- No allocation in the bookkeeping: fixed numpy rings. Per cycle: lateness, wall-clock compute, and the
+  thread's CPU time for the cycle (tells slow code from a busy or stolen CPU).
+- ``gc.freeze()`` after start-up and the GIL switch interval are process-wide and set by the daemon
+  (daemon.py) rather than here.
 """
 
 from __future__ import annotations
@@ -71,54 +83,214 @@ def try_sched_fifo(priority: int) -> str:
         return f"SCHED_FIFO {priority} refused: {exc}"
 
 
+def prefaulted(shape: int | tuple[int, ...], dtype: type = np.int64) -> np.ndarray:
+    """A zeroed array whose pages are all mapped now, not on first write inside a cycle.
+
+    ``np.zeros`` of a large array gets lazily mapped zero pages from the kernel: the first write to each
+    page faults, and on a busy machine one such fault in the loop measured up to 6 ms. Writing every
+    element once at construction takes that cost at start-up."""
+    a: np.ndarray = np.empty(shape, dtype=dtype)
+    a.fill(1)
+    a.fill(0)
+    return a
+
+
+def _pct(a: np.ndarray, *qs: float) -> list[float | None]:
+    """Percentiles rounded to 0.1; None (not NaN: status goes out as strict JSON) without samples."""
+    if not len(a):
+        return [None] * len(qs)
+    # One sort for all quantiles (linear interpolation, as np.percentile's default): ~4x cheaper than
+    # np.percentile over a 2048-sample window, and the GIL is held all the while, so that counts.
+    srt = np.sort(a)
+    top = len(srt) - 1
+    out: list[float | None] = []
+    for q in qs:
+        pos = q / 100 * top
+        lo = int(pos)
+        hi = min(lo + 1, top)
+        out.append(round(float(srt[lo] + (srt[hi] - srt[lo]) * (pos - lo)), 1))
+    return out
+
+
+def _newest(buf: np.ndarray, n: int, last: int | None) -> np.ndarray:
+    """The newest ``last`` samples of a ring written ``n`` times (all it holds when None), in ns.
+
+    Percentiles hold the GIL: over the full 65536-sample ring they take ~1.2 ms, which would delay the
+    loop; status views therefore ask for a recent window (4096 samples: ~70 us)."""
+    k = min(n, len(buf)) if last is None else min(n, len(buf), last)
+    if n <= len(buf):
+        return buf[n - k:n]
+    end = n % len(buf)
+    return buf[end - k:end] if k <= end else np.concatenate((buf[end - k:], buf[:end]))
+
+
+class Ring:
+    """Fixed ring of int64 samples in ns (no allocation per sample); summaries in us."""
+
+    def __init__(self, window: int = 65536) -> None:
+        self.buf = prefaulted(window)
+        self.n = 0
+        self.max_ns = 0
+
+    def add(self, value_ns: int) -> None:
+        self.buf[self.n % len(self.buf)] = value_ns
+        self.n += 1
+        if value_ns > self.max_ns:
+            self.max_ns = value_ns
+
+    def values_us(self, last: int | None = None) -> np.ndarray:
+        return _newest(self.buf, self.n, last) / 1e3
+
+    def summary(self, *qs: float, last: int | None = None) -> dict[str, float | None]:
+        """Percentiles in us over the newest ``last`` samples (all the ring holds when None)."""
+        out = dict(zip([f"p{q:g}".replace(".", "") for q in qs], _pct(self.values_us(last), *qs), strict=True))
+        out["max"] = round(self.max_ns / 1e3, 1) if self.n else None  # over the whole run
+        return out
+
+
+def thread_cpu_seconds(native_id: int | None) -> float | None:
+    """User + system CPU time of one thread of this process (from /proc; 10 ms resolution), or None."""
+    if native_id is None:
+        return None
+    try:
+        with open(f"/proc/self/task/{native_id}/stat", "rb") as f:
+            fields = f.read().rsplit(b")", 1)[1].split()
+    except OSError:
+        return None
+    # fields[0] is field 3 (state); utime and stime are fields 14 and 15
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 class LoopStats:
     """Lateness and compute time of the recent cycles, in a fixed ring (no per-cycle allocation)."""
 
     def __init__(self, period_s: float, window: int = 65536) -> None:
         self.period_ns = round(period_s * 1e9)
-        self.lateness_ns = np.zeros(window, dtype=np.int64)
-        self.compute_ns = np.zeros(window, dtype=np.int64)
+        self.lateness_ns = prefaulted(window)
+        self.compute_ns = prefaulted(window)
+        self.cpu_ns = prefaulted(window)  # thread CPU time of the cycle (no preemption, no steal)
         self.n = 0
         self.cycles = 0
         self.lost_cycles = 0
+        self.lost_events = 0  # wake-ups that skipped at least one period (one stall = one event)
         self.overruns = 0  # compute time longer than the period
         self.max_lateness_ns = 0
+        self.max_compute_ns = 0
 
-    def add(self, lateness_ns: int, compute_ns: int) -> None:
+    def add(self, lateness_ns: int, compute_ns: int, cpu_ns: int = 0) -> None:
         i = self.n % len(self.lateness_ns)
         self.lateness_ns[i] = lateness_ns
         self.compute_ns[i] = compute_ns
+        self.cpu_ns[i] = cpu_ns
         self.n += 1
         self.cycles += 1
         if compute_ns > self.period_ns:
             self.overruns += 1
         if lateness_ns > self.max_lateness_ns:
             self.max_lateness_ns = lateness_ns
+        if compute_ns > self.max_compute_ns:
+            self.max_compute_ns = compute_ns
 
-    def summary(self) -> dict[str, object]:
-        k = min(self.n, len(self.lateness_ns))
-        late = self.lateness_ns[:k] / 1e3
-        comp = self.compute_ns[:k] / 1e3
-
-        def pct(a: np.ndarray, q: float) -> float:
-            return round(float(np.percentile(a, q)), 1) if len(a) else math.nan
-
+    def summary(self, last: int | None = None) -> dict[str, object]:
+        """Counters over the whole run; percentiles over the newest ``last`` cycles (None: the ring)."""
+        late = _newest(self.lateness_ns, self.n, last) / 1e3
+        comp = _newest(self.compute_ns, self.n, last) / 1e3
+        l50, l99, l999 = _pct(late, 50, 99, 99.9)
+        c50, c99 = _pct(comp, 50, 99)
+        u50, u99 = _pct(_newest(self.cpu_ns, self.n, last) / 1e3, 50, 99)
         return {
             "period_us": self.period_ns / 1e3,
             "cycles": self.cycles,
             "lost_cycles": self.lost_cycles,
+            "lost_events": self.lost_events,
             "overruns": self.overruns,
-            "lateness_us": {"p50": pct(late, 50), "p99": pct(late, 99), "p999": pct(late, 99.9),
-                            "max": round(self.max_lateness_ns / 1e3, 1)},
-            "compute_us": {"p50": pct(comp, 50), "p99": pct(comp, 99)},
+            "lateness_us": {"p50": l50, "p99": l99, "p999": l999, "max": round(self.max_lateness_ns / 1e3, 1)},
+            "compute_us": {"p50": c50, "p99": c99, "max": round(self.max_compute_ns / 1e3, 1)},
+            "compute_cpu_us": {"p50": u50, "p99": u99},
+            "window_cycles": len(late),
         }
 
 
+class PhaseLock:
+    """Keeps the loop's deadlines just after the arrival of a reference frame (the position frame).
+
+    Why: the transducer sends on its own clock. A loop on an unrelated phase finds the newest position
+    frame anywhere from 0 to one period old, so the frame-in -> command-out latency is uniform over a
+    whole period (p99 ~1 ms at 1 kHz). Placing the deadline just after the frame's usual arrival time
+    makes that latency wake-up lateness + compute + a small margin, without giving up absolute deadlines:
+    the grid only moves by small, counted corrections, never by reading the clock at wake-up.
+
+    Acquire: collect the arrival phase of the first frames against the deadline grid, then move the grid
+    once (by at most half a period) to put the deadline ``margin`` after their 99.5th percentile.
+    Track: a stochastic quantile tracker. Each cycle whose frame arrived less than ``margin`` before the
+    deadline (or not at all) moves the grid ``step_late_ns`` later; every other cycle moves it
+    ``step_late_ns * (1 - q) / q`` earlier. At equilibrium a share ``1 - q`` of the frames come late,
+    and the earlier steps (0.05 us per cycle at the defaults = 50 ppm) follow the drift between the two
+    clocks. When the frames stop (dead node, start-up), the grid holds still.
+    """
+
+    QUANTILE = 0.995
+    ACQUIRE_FRAMES = 200
+    STEP_LATE_NS = 10_000
+
+    def __init__(self, period_ns: int, margin_ns: int) -> None:
+        self.period_ns = period_ns
+        self.margin_ns = margin_ns
+        self.step_early_ns = max(1, round(self.STEP_LATE_NS * (1 - self.QUANTILE) / self.QUANTILE))
+        self.locked = False
+        self.last_ref = 0
+        self.idle_cycles = 0
+        self.late_frames = 0  # cycles that ran without a new reference frame while locked
+        self.shift_ns = 0  # total correction applied to the grid
+        self._acq = np.zeros(self.ACQUIRE_FRAMES, dtype=np.int64)
+        self._n_acq = 0
+
+    def update(self, deadline_ns: int, ref_ns: int) -> int:
+        """After a cycle with this deadline: the correction (ns) to add to all later deadlines."""
+        new = ref_ns != 0 and ref_ns != self.last_ref
+        self.last_ref = ref_ns
+        p = self.period_ns
+        if not new:
+            self.idle_cycles += 1
+            if not self.locked or self.idle_cycles > 3:  # stream stopped (or not yet there): hold still
+                return 0
+            self.late_frames += 1
+            return self._apply(self.STEP_LATE_NS)
+        self.idle_cycles = 0
+        if not self.locked:
+            self._acq[self._n_acq] = (ref_ns - deadline_ns) % p  # arrival phase on the grid, [0, p)
+            self._n_acq += 1
+            if self._n_acq < self.ACQUIRE_FRAMES:
+                return 0
+            self.locked = True
+            ph = self._acq.astype(np.float64) * (2 * math.pi / p)
+            centre = math.atan2(float(np.sin(ph).mean()), float(np.cos(ph).mean())) * p / (2 * math.pi)
+            unwrapped = (self._acq - centre + p / 2) % p - p / 2 + centre  # around the circular mean
+            shift = round(float(np.percentile(unwrapped, self.QUANTILE * 100))) + self.margin_ns
+            return self._apply((shift + p // 2) % p - p // 2)  # at most half a period either way
+        slack = deadline_ns - ref_ns
+        return self._apply(self.STEP_LATE_NS if slack < self.margin_ns else -self.step_early_ns)
+
+    def _apply(self, corr: int) -> int:
+        self.shift_ns += corr
+        return corr
+
+    def summary(self) -> dict[str, object]:
+        return {"locked": self.locked, "late_frames": self.late_frames,
+                "shift_us": round(self.shift_ns / 1e3, 1), "margin_us": self.margin_ns / 1e3}
+
+
 class PeriodicThread:
-    """Runs ``body(now_s)`` every period on absolute deadlines in a dedicated thread."""
+    """Runs ``body(now_s)`` every period on absolute deadlines in a dedicated thread.
+
+    ``phase_ref``, if given, returns the monotonic arrival time (ns) of the newest reference frame; the
+    grid is then phase-locked to it (see PhaseLock). The thread's CPU time is readable from any thread
+    through ``cpu_seconds()`` (from /proc, no cost in the loop).
+    """
 
     def __init__(self, name: str, period_s: float, body: Callable[[float], None], *,
-                 timer_slack_ns: int = 1000, fifo_priority: int = 0) -> None:
+                 timer_slack_ns: int = 1000, fifo_priority: int = 0,
+                 phase_ref: Callable[[], int] | None = None, phase_margin_s: float = 30e-6) -> None:
         self.name = name
         self.period_ns = round(period_s * 1e9)
         self.body = body
@@ -126,10 +298,14 @@ class PeriodicThread:
         self.timer_slack_ns = timer_slack_ns
         self.fifo_priority = fifo_priority
         self.sched_note = ""
+        self.phase_ref = phase_ref
+        self.phase = PhaseLock(self.period_ns, round(phase_margin_s * 1e9)) if phase_ref is not None else None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.error: BaseException | None = None
         self.progress = 0  # incremented every cycle: the watchdog feeds on this, not on a timer
+        self.native_id: int | None = None
+        self.started_ns = 0
 
     def start(self) -> None:
         self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
@@ -144,27 +320,42 @@ class PeriodicThread:
     def alive(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
 
+    def cpu_seconds(self) -> float | None:
+        return thread_cpu_seconds(self.native_id)
+
     def _run(self) -> None:
+        self.native_id = threading.get_native_id()
+        # Timer slack: the kernel may defer a sleeping thread's wake-up by its slack (50 us by default) to
+        # batch timers; 1 us makes the wake-up as early as the hrtimer allows. SCHED_FIFO only when
+        # configured and allowed (root, CAP_SYS_NICE or LimitRTPRIO=): then no normal task preempts the
+        # loop; refused, the loop runs under SCHED_OTHER and sched_note says why.
         set_timer_slack(self.timer_slack_ns)
         self.sched_note = try_sched_fifo(self.fifo_priority)
         period = self.period_ns
         ts = _Timespec()
         mono = time.monotonic_ns
-        deadline = mono() + period
+        cpu = time.thread_time_ns  # 0.24 us: compute as CPU time too, to tell slow code from a busy machine
+        self.started_ns = mono()
+        deadline = self.started_ns + period
         stats = self.stats
+        phase, ref = self.phase, self.phase_ref
         try:
             while not self._stop.is_set():
                 sleep_until(deadline, ts)
                 woke = mono()
+                c0 = cpu()
                 late = woke - deadline
                 if late > period:  # missed whole cycles: skip them, count them
                     missed = late // period
                     stats.lost_cycles += int(missed)
+                    stats.lost_events += 1
                     deadline += missed * period
                     late = woke - deadline
                 self.body(deadline / 1e9)
-                stats.add(late, mono() - woke)
+                stats.add(late, mono() - woke, cpu() - c0)
                 self.progress += 1
+                if phase is not None and ref is not None:
+                    deadline += phase.update(deadline, ref())
                 deadline += period
         except Exception as exc:  # the loop must not die silently: the owner sees .error and goes safe
             self.error = exc

@@ -23,12 +23,18 @@ class DriveNodeParams:
                                      doc="no valid ServoCommand for longer: ramp to zero and disable")
     quick_stop_decel_rps2: float = param(300.0, "rev/s^2", 1.0, 1e4, doc="ramp used by quick stop / timeout")
     enable_delay_s: float = param(0.005, "s", 0.0, 0.5, doc="READY -> ENABLED takes this long")
+    timeout_reaction: str = param("disable", "-", choices=("disable", "fault"),
+                                  doc="after the command-timeout quick stop: disable (READY again once commands "
+                                      "return) or fault (FAULT, code 5, until a FaultReset edge)")
 
 
 @dataclass(frozen=True)
 class ValveNodeParams:
     command_timeout_s: float = param(0.05, "s", 0.005, 1.0, lo_open=True,
                                      doc="no valid ValveCommand for longer: every solenoid off")
+    switch_delay_s: float = param(0.0, "s", 0.0, 0.2,
+                                  doc="solenoid armature dead time before the spool starts to move (the spool "
+                                      "travel itself is plant.valves.tau_on_s / tau_off_s)")
 
 
 @dataclass(frozen=True)
@@ -41,3 +47,11 @@ class VirtualPressConfig:
     sensors: SensorParams = nested(SensorParams)
     drive: DriveNodeParams = nested(DriveNodeParams)
     valves: ValveNodeParams = nested(ValveNodeParams)
+    faults: tuple[str, ...] = param((), "-", doc="scripted fault injections, each 'NAME [key=value ...]' with "
+                                               "at_s / at_y_m / duration_s triggers (virtual_press/faults.py)")
+
+    def __post_init__(self) -> None:
+        from .faults import FaultInjection
+
+        for text in self.faults:
+            FaultInjection.parse(text)  # FaultError (a ValueError) names the fault and what is allowed

@@ -166,29 +166,45 @@ def test_non_finite_input_holds_output_and_state(name: str) -> None:
     assert all(math.isfinite(v) for v in c.telemetry().values())
 
 
-@pytest.mark.parametrize("name", [
-    "pid", "pidff",
-    pytest.param("airc", marks=pytest.mark.xfail(strict=True, reason="AIRC overshoots 0.19 mm after 1.5 s "
-                                                 "of saturation; its anti-windup is issue 4's to fix")),
-])
-def test_no_windup_recovery_after_long_saturation(name: str) -> None:
-    """|u| <= 3 rev/s (about 3.3 mm/s) against a 10 mm/s S-curve: seconds at u_max, then the slide must
-    arrive without a wound-up overshoot and settle in bounded time. (A 4-quadrant pump, so that an
-    overshoot could be pulled back and the test measures windup, not the one-quadrant creep.)"""
+def _long_saturation_run(name: str, gains: object | None = None) -> tuple[np.ndarray, float]:
+    """|u| <= 3 rev/s (about 3.3 mm/s) against a 10 mm/s S-curve: seconds at u_max, then the catch-up. (A
+    4-quadrant pump, so that an overshoot could be pulled back and the test measures windup, not the
+    one-quadrant creep.) Returns the position trace and the target."""
     ulim = CommandLimits(u_min=-3.0, u_max=3.0)
-    r = simulate(name, travel=0.010, hold_s=2.5, ulim=ulim, limits=SCurveLimits(10e-3, 10e-3, 10e-3),
+    r = simulate(name, gains, travel=0.010, hold_s=2.5, ulim=ulim, limits=SCurveLimits(10e-3, 10e-3, 10e-3),
                  prm=DesignPlantParams(check_valve=False))
     sat_hi = r.u >= ulim.u_max
     assert sat_hi.sum() > 1500  # more than 1.5 s pinned at u_max
-    target = r.ref[-1]
-    over = np.max(r.y - target)
+    return r.y, float(r.ref[-1])
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_no_windup_overshoot_after_long_saturation(name: str) -> None:
+    y, target = _long_saturation_run(name)
+    over = np.max(y - target)
     # a wound-up integrator over 1.5 s of saturation would carry the slide millimetres past the target;
     # 0.1 mm leaves room for the ordinary transient of a loop that stops integrating while saturated
     assert over < 0.1e-3, f"overshoot {over * 1e3:.3f} mm"
+
+
+def test_airc_spec_anti_windup_alone_overshoots() -> None:
+    """The reason for the hold-off: with the spec's conditional integration only, the same run overshoots."""
+    y, target = _long_saturation_run("airc", AIRC_PRESETS["spec"])
+    assert np.max(y - target) > 0.15e-3
+
+
+@pytest.mark.parametrize("name", [
+    "pid", "pidff",
+    pytest.param("airc", marks=pytest.mark.xfail(strict=True, reason="after the catch-up the AIRC hunts "
+                                                 "+-0.03 mm with a ~1.2 s period (RISE beta sgn term against "
+                                                 "stick-slip), decaying; not windup (overshoot is 0.07 mm)")),
+])
+def test_settles_after_long_saturation(name: str) -> None:
+    y, target = _long_saturation_run(name)
     # within 0.02 mm at most 1 s after the slide first reaches the target
-    k_reach = int(np.argmax(r.y >= target - 0.02e-3))
+    k_reach = int(np.argmax(y >= target - 0.02e-3))
     assert k_reach > 0
-    assert np.max(np.abs(r.y[k_reach + 1000:] - target)) < 0.02e-3
+    assert np.max(np.abs(y[k_reach + 1000:] - target)) < 0.02e-3
 
 
 def _blocked_run(name: str, n: int) -> tuple[list[float], list[dict[str, float]]]:
@@ -227,3 +243,34 @@ def test_airc_rise_and_adaptation_frozen_while_saturated() -> None:
     for key in ("theta1", "theta2", "theta3"):
         vals = {tels[k][key] for k in sat}
         assert len(vals) == 1, key
+
+
+@pytest.mark.parametrize("bumpless", [True, False])
+def test_airc_eso_start_sees_no_phantom_velocity(bumpless: bool) -> None:
+    """A slide at rest whose measured force does not balance the model (friction holds 1.5 kN): with the ESO
+    disturbance started where the model acceleration is zero, v_hat stays put; started at 0, the observer
+    believes the slide accelerates and v_hat runs off for tens of milliseconds."""
+    c = make_controller("airc", AIRCGains(eso_bumpless=bumpless), NOM, CommandLimits(), TS)
+    inp = _rest_input()
+    inp.p2 += 1500.0 / NOM.area_rod  # 1.5 kN more upward force than weight: held by static friction
+    c.start(inp, 0.0)
+    vmax = 0.0
+    for _ in range(30):
+        c.step(inp)
+        vmax = max(vmax, abs(c.telemetry()["v_hat"]))
+    if bumpless:
+        assert vmax < 1e-6
+    else:
+        assert vmax > 1e-3  # > 1 mm/s of phantom velocity
+
+
+def test_airc_dead_zone_inverse_adds_n_dz_while_the_reference_moves() -> None:
+    inp = _rest_input()
+    inp.ref_vel = 5e-3
+    ua = []
+    for on in (False, True):
+        c = make_controller("airc", AIRCGains(dead_zone_inverse=on), NOM, CommandLimits(), TS)
+        c.start(inp, 0.0)
+        c.step(inp)
+        ua.append(c.telemetry()["ua"])
+    assert ua[1] - ua[0] == pytest.approx(NOM.pump_dead_zone * math.tanh(5e-3 / 2e-4), rel=1e-9)

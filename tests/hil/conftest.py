@@ -33,7 +33,7 @@ def _vcan_problem(channel: str) -> str | None:
     return None
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def vcan_channel() -> str:
     """The name of an up vcan interface ("vcan0"); skips (or fails under run_hil.py) without one."""
     problem = _vcan_problem(CHANNEL)

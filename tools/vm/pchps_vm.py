@@ -18,6 +18,11 @@ Usage::
 
     python tools/vm/pchps_vm.py [--timeout S] [--memory MiB] [--smp N] -- COMMAND [ARG...]
     python tools/vm/pchps_vm.py --prepare      # install and build the cache, do not boot
+
+PCHPS_VM_CPU overrides QEMU's ``-cpu`` model (default ``max``; numpy needs at least x86-64-v2).
+PCHPS_VM_NICE (default 0) runs QEMU at that nice value: under software emulation the guest's real-time
+processes need most of the host's CPU, so on a host shared with other work a negative value (root only)
+keeps the emulated CPU from stalling them.
 """
 
 from __future__ import annotations
@@ -57,6 +62,11 @@ GUEST_MODULES = (
     "can-gw",
     "vcan",
     "vxcan",
+    # traffic control: a bitrate and priority by CAN ID on vcan0 (the bus-load test)
+    "sch_tbf",
+    "sch_prio",
+    "cls_basic",
+    "em_canid",
 )
 
 EXIT_MARKER = re.compile(r"^HIL-EXIT=(\S+)\s*$")
@@ -117,7 +127,7 @@ def apt_install(packages: Sequence[str], *, required: bool = True) -> bool:
 
 
 def ensure_host_tools(*, want_can_utils: bool = True) -> None:
-    """QEMU and a static busybox are required; can-utils is optional (tests that use it skip)."""
+    """QEMU and a static busybox are required; can-utils and tc are optional (tests that use them skip)."""
     missing = []
     if not shutil.which("qemu-system-x86_64"):
         missing.append("qemu-system-x86")
@@ -127,6 +137,8 @@ def ensure_host_tools(*, want_can_utils: bool = True) -> None:
         apt_install(missing)
     if want_can_utils and not shutil.which("cansend"):
         apt_install(["can-utils"], required=False)
+    if want_can_utils and not shutil.which("tc"):
+        apt_install(["iproute2"], required=False)  # tc: bitrate and priority on vcan0 in the bus-load test
 
 
 def _is_static(path: Path) -> bool:
@@ -428,7 +440,7 @@ def qemu_command(image: BootImage, job: Path, *, memory_mib: int, smp: int) -> l
         "qemu-system-x86_64",
         "-accel", "tcg,thread=multi",  # never KVM: nested KVM hangs on these hosts
         "-machine", "pc",
-        "-cpu", "max",
+        "-cpu", os.environ.get("PCHPS_VM_CPU", "max"),
         "-smp", str(smp),
         "-m", f"{memory_mib}M",
         "-nodefaults",
@@ -489,7 +501,9 @@ def run_in_vm(
 
 def _supervise(cmd: list[str], stream: object, *, timeout: float, boot_timeout: float) -> RunResult:
     t0 = time.monotonic()
-    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    nice = int(os.environ.get("PCHPS_VM_NICE", "0"))
+    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            preexec_fn=(lambda: os.nice(nice)) if nice else None)
     assert proc.stdout is not None
     os.set_blocking(proc.stdout.fileno(), False)
     sel = selectors.DefaultSelector()

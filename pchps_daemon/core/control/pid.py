@@ -12,10 +12,27 @@ the ``u_prev`` passed to ``start``.
 
 How the gains were chosen (on the nominal plant, not to flatter the AIRC): the pump drive from ``u`` to
 ``y`` is close to an integrator ``D/(A1 s)`` (1.09e-3 m/rev) behind the speed loop (188 rad/s) and the
-cap-side oil column (~260 rad/s, lightly damped). Spec section 8 gives Kp = 2e4 rev/s per m (open-loop
-crossover Kp D/A1 = 22 rad/s), Ki = 4e4 (integral corner 2 rad/s), Kd = 50 with a 20 Hz filter as the
-starting point. The defaults below are the outcome of a grid search around that point on the nominal
-virtual press, see ``pchps_daemon.evaluation.experiment.tune_pid`` and the numbers in its docstring.
+cap-side oil column (~260 rad/s, lightly damped). Starting point: spec section 8 (Kp = 2e4 rev/s per m,
+open-loop crossover Kp D/A1 = 22 rad/s, Ki = 4e4, Kd = 50, 20 Hz derivative filter). Then a grid search
+with ``bench/tune_baselines.py``: the built-in ``pchps eval`` plant (one-quadrant pump, 500 N 0.5 Hz sine
+disturbance), Table 1 conditions 1-4, cost = mean over conditions of (max |tracking error| + 10 x final
+error) in mm; among the gain sets within 2 % of the best cost the lowest Kp, then the lowest Ki; the
+result must also pass the controller contract tests (no windup, no hunting after saturation). Pass 1
+(Kp 1e4..8e4, Ki 0..2e5, Kd 0..100) put both optima on the grid's edge, pass 2 extended it:
+
+    pid:   bench/tune_baselines.py --controller pid --kp 5e3 1e4 2e4 --ki 2e5 4e5 8e5 1.6e6 --kd 0 50
+           -> Kp 2e4, Ki 4e5, Kd 50: cost 0.209, worst max|e| 0.024 mm, worst final 0.025 mm, but it hunts
+              +-0.02 mm against stick-slip after a saturation (4-quadrant contract test
+              tests/core/test_control_common.py::test_settles_after_long_saturation), so one step back:
+           -> Kp 2e4, Ki 3e5, Kd 50: cost 0.211, worst max|e| 0.031 mm, worst final 0.026 mm (default)
+              (spec 8 start point Ki 4e4: worst max|e| 0.16 mm; Kd changes the cost by < 0.5 %)
+    pidff: bench/tune_baselines.py --controller pidff --kp 8e4 1.6e5 3.2e5 --ki 0 1e5 4e5 --kd 0 50 100
+           -> Kp 8e4, Ki 1e5, Kd 100: cost 0.201, worst max|e| 0.009 mm, worst final 0.024 mm
+
+The high Ki of ``pid`` (integral corner Ki/Kp = 20 rad/s, at the crossover) is what a tuner ends up with
+on a pump drive without feed-forward: the integrator has to supply the cruise speed. The final error of
+both is set by the one-quadrant pump (the slide creeps on the counterbalance valve after the stop and the
+pump cannot take oil out of the cap), not by the gains.
 """
 
 from __future__ import annotations
@@ -33,9 +50,9 @@ from pchps_daemon.core.params import param
 class PIDGains:
     """Conventional PID (no feed-forward)."""
 
-    kp: float = param(2.0e4, "rev/s per m", 0.0, 1e7, "proportional gain", "spec")
-    ki: float = param(4.0e4, "rev/s per (m s)", 0.0, 1e8, "integral gain", "spec")
-    kd: float = param(50.0, "rev/s per (m/s)", 0.0, 1e5, "derivative gain", "spec")
+    kp: float = param(2.0e4, "rev/s per m", 0.0, 1e7, "proportional gain (tuned, see module doc)", "spec")
+    ki: float = param(3.0e5, "rev/s per (m s)", 0.0, 1e8, "integral gain (tuned; spec 8: 4e4)", "assumption")
+    kd: float = param(50.0, "rev/s per (m/s)", 0.0, 1e5, "derivative gain (tuned)", "spec")
     derivative_filter_hz: float = param(20.0, "Hz", 0.0, 400.0, "first-order low-pass on the derivative",
                                         "spec", lo_open=True)
     derivative_on: str = param("error", "", doc="'error': d(ref - y)/dt with analytic ref_vel; "
@@ -54,6 +71,10 @@ class PIDGains:
 class PIDFFGains(PIDGains):
     """PID plus flow feed-forward u_ff = ff A1 ref_vel / D (optionally plus the pump dead-zone inverse)."""
 
+    kp: float = param(8.0e4, "rev/s per m", 0.0, 1e7, "proportional gain (tuned, see module doc)", "assumption")
+    ki: float = param(1.0e5, "rev/s per (m s)", 0.0, 1e8, "integral gain (tuned)", "assumption")
+    kd: float = param(100.0, "rev/s per (m/s)", 0.0, 1e5, "derivative gain (tuned)", "assumption")
+
     feedforward: float = param(1.0, "", 0.0, 2.0, "fraction of the flow feed-forward A1 ref_vel / D", "spec")
     dead_zone_inverse: bool = param(False, "", doc="add n_dz tanh(ref_vel/eps) to the feed-forward",
                                     choices=(False, True))
@@ -67,7 +88,7 @@ class PID(PositionController):
     name: ClassVar[str] = "pid"
     gains_type: ClassVar[type] = PIDGains
     TELEMETRY_KEYS: ClassVar[tuple[str, ...]] = (
-        "e", "v_meas", "de_f", "p_term", "i_term", "d_term", "ff_term", "u_unsat", "u", "saturated",
+        "e", "v_meas", "de_f", "p_term", "i_term", "d_term", "fb_term", "ff_term", "u_unsat", "u", "saturated",
         "input_ok")
 
     def __init__(self, gains: PIDGains | None, model: NominalModel, limits: CommandLimits,
@@ -130,6 +151,7 @@ class PID(PositionController):
         t["p_term"] = p
         t["i_term"] = self._i
         t["d_term"] = d
+        t["fb_term"] = p + d
         t["ff_term"] = ff
         t["u_unsat"] = u
         t["u"] = ua

@@ -1,0 +1,188 @@
+"""Absolute-deadline loop, its statistics, and the phase lock to the position frame."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from pchps_daemon.runtime.scheduler import LoopStats, PeriodicThread, PhaseLock, Ring, thread_cpu_seconds
+
+
+@pytest.mark.parametrize("n", [0, 3, 8, 9, 20, 21])
+@pytest.mark.parametrize("last", [None, 1, 5, 8, 50])
+def test_ring_returns_the_newest_samples_in_order(n: int, last: int | None) -> None:
+    r = Ring(8)
+    for i in range(n):
+        r.add(i * 1000)
+    held = list(range(max(0, n - 8), n))
+    want = held if last is None else held[-last:] if held else []
+    assert list(r.values_us(last)) == [float(v) for v in want]
+    if n:
+        assert r.summary(50)["max"] == float(n - 1)
+
+
+def test_loop_stats_counts_and_windows() -> None:
+    st = LoopStats(0.001, window=16)
+    for i in range(40):
+        st.add(i * 1000, 2_000_000 if i == 39 else 50_000)
+    s = st.summary()
+    assert s["cycles"] == 40 and s["overruns"] == 1 and s["window_cycles"] == 16
+    assert s["lateness_us"]["max"] == 39.0  # type: ignore[index]
+    assert st.summary(4)["lateness_us"]["p50"] == pytest.approx(37.5)  # type: ignore[index]
+
+
+def _simulate_lock(n: int, arrival_phase_ns: int, jitter: np.ndarray, drift_ns_per_cycle: float = 0.0,
+                   stop_after: int | None = None, margin_ns: int = 30_000, start_ns: int = 0) -> dict:
+    """Deadlines driven only by PhaseLock corrections; reference frames every period with jitter."""
+    period = 1_000_000
+    lock = PhaseLock(period, margin_ns)
+    deadline = start_ns + period
+    slack, grid = [], []
+    latest = 0
+    for k in range(n):
+        # frames that arrived up to this deadline (sender k' at k'*period + phase + drift + jitter)
+        while True:
+            j = len(grid)
+            if stop_after is not None and j >= stop_after:
+                break
+            t = j * period + arrival_phase_ns + round(j * drift_ns_per_cycle) + int(jitter[j % len(jitter)])
+            if t > deadline:
+                break
+            latest = t
+            grid.append(t)
+        if k > 300 and latest:
+            slack.append(deadline - latest)
+        deadline += lock.update(deadline, latest) + period
+    return {"lock": lock, "slack": np.array(slack), "deadline": deadline}
+
+
+def test_phase_lock_wakes_just_after_the_frame() -> None:
+    rng = np.random.default_rng(1)
+    jitter = rng.gamma(2.0, 20_000, 5000).astype(np.int64)  # sender lateness: skewed, tens of us
+    r = _simulate_lock(20_000, 420_000, jitter)
+    lock, slack = r["lock"], r["slack"]
+    assert lock.locked
+    late = np.mean(slack >= 900_000)  # frame came after the wake-up: the cycle used the previous one
+    assert late < 0.02
+    # the usual frame-to-wake-up gap is small: jitter spread + margin, not a uniform 0..1 ms
+    assert np.percentile(slack[slack < 900_000], 50) < np.percentile(jitter, 99.5) + 40_000
+
+
+def test_phase_lock_acquires_from_any_starting_phase() -> None:
+    jitter = np.zeros(10, dtype=np.int64)
+    for phase in (10_000, 480_000, 520_000, 990_000):
+        r = _simulate_lock(3000, phase, jitter)
+        assert r["lock"].locked
+        med = np.median(r["slack"])
+        assert 20_000 <= med <= 60_000, (phase, med)  # margin 30 us after the frame
+
+
+def test_phase_lock_follows_clock_drift() -> None:
+    jitter = np.random.default_rng(2).integers(0, 30_000, 1000)
+    r = _simulate_lock(40_000, 300_000, jitter, drift_ns_per_cycle=-0.04)  # sender 40 ppm fast
+    s = r["slack"][-10_000:]
+    assert np.mean(s >= 900_000) < 0.03
+    assert np.median(s[s < 900_000]) < 100_000
+
+
+def test_phase_lock_holds_still_when_frames_stop() -> None:
+    jitter = np.zeros(10, dtype=np.int64)
+    r = _simulate_lock(2000, 200_000, jitter, stop_after=1000)
+    lock = r["lock"]
+    shift_at_stop = lock.shift_ns
+    deadline = r["deadline"]
+    for _ in range(500):
+        deadline += lock.update(deadline, lock.last_ref) + 1_000_000
+    assert lock.shift_ns == shift_at_stop
+
+
+def test_periodic_thread_keeps_absolute_deadlines() -> None:
+    stamps: list[float] = []
+    loop = PeriodicThread("t", 0.002, stamps.append)
+    loop.start()
+    time.sleep(0.3)
+    t_stop = time.monotonic()
+    loop.stop()
+    st = loop.stats
+    assert loop.error is None and not loop.alive
+    # every period of the grid is either run or counted as lost: no drift, no silent gaps
+    assert round((stamps[-1] - stamps[0]) / 0.002) + 1 == st.cycles + st.lost_cycles
+    assert abs(stamps[0] - loop.started_ns / 1e9 - 0.002) < 1e-6  # the grid starts one period after start
+    assert t_stop - 0.05 < stamps[-1] <= t_stop + 0.003  # and it kept up with the wall clock
+    assert st.cycles > 50
+    d = np.diff(stamps)
+    assert np.allclose(d[d < 0.003], 0.002, atol=1e-9)  # now_s passed in is the deadline, exact
+    assert loop.progress == st.cycles
+    assert loop.native_id is not None
+
+
+def test_a_raising_body_is_reported_not_hidden() -> None:
+    def body(_: float) -> None:
+        raise ValueError("bad cycle")
+
+    loop = PeriodicThread("t", 0.001, body)
+    excepthook = threading.excepthook
+    threading.excepthook = lambda _args: None
+    try:
+        loop.start()
+        time.sleep(0.05)
+    finally:
+        threading.excepthook = excepthook
+    assert not loop.alive and isinstance(loop.error, ValueError)
+
+
+def test_thread_cpu_seconds() -> None:
+    ready = threading.Event()
+    tid: list[int] = []
+
+    def busy() -> None:
+        tid.append(threading.get_native_id())
+        t = time.thread_time()
+        while time.thread_time() - t < 0.15:  # CPU time, not wall time: the machine may be busy
+            pass
+        ready.set()
+        time.sleep(0.2)
+
+    th = threading.Thread(target=busy)
+    th.start()
+    ready.wait(2.0)
+    cpu = thread_cpu_seconds(tid[0])
+    th.join()
+    assert cpu is not None and cpu >= 0.05
+    assert thread_cpu_seconds(None) is None
+    assert thread_cpu_seconds(2**22 + 12345) is None
+
+
+def test_a_stall_is_skipped_and_counted_not_caught_up() -> None:
+    stamps: list[float] = []
+
+    def body(now: float) -> None:
+        stamps.append(now)
+        if len(stamps) == 20:
+            time.sleep(0.0105)  # one long cycle: ~10 deadlines pass
+
+    loop = PeriodicThread("t", 0.001, body)
+    loop.start()
+    time.sleep(0.1)
+    loop.stop()
+    st = loop.stats
+    assert st.lost_cycles >= 9 and 1 <= st.lost_events < st.lost_cycles
+    assert st.overruns >= 1
+    # no burst: after the stall the next cycle's deadline is a whole number of periods ahead, on the grid
+    gap = stamps[20] - stamps[19]
+    assert gap >= 0.0099 and abs(gap / 0.001 - round(gap / 0.001)) < 1e-6
+
+
+@pytest.mark.parametrize("n", [1, 2, 7, 1000, 3000])
+def test_ring_percentiles_match_numpy(n: int) -> None:
+    rng = np.random.default_rng(n)
+    values = rng.gamma(2.0, 30_000, n).astype(np.int64)
+    r = Ring(4096)
+    for v in values:
+        r.add(int(v))
+    got = r.summary(50, 99, 99.9)
+    want = np.percentile(values / 1e3, [50, 99, 99.9])
+    assert [got["p50"], got["p99"], got["p999"]] == pytest.approx(list(want), abs=0.051)
