@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv demo test test-slow test-hil bench lint clean
+.PHONY: venv demo eval test test-slow test-hil bench lint clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -16,6 +16,9 @@ venv: $(STAMP)
 
 demo: $(STAMP)
 	$(BIN)/pchps demo --plot out/demo.png
+
+eval: $(STAMP)
+	$(BIN)/pchps eval --plot out/eval
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
@@ -31,7 +34,7 @@ bench: $(STAMP)
 	$(BIN)/pchps bench loop --seconds 60 --json
 
 lint: $(STAMP)
-	$(BIN)/ruff check pchps_daemon tests tools
+	$(BIN)/ruff check pchps_daemon tests tools bench
 	$(BIN)/mypy
 
 clean:
