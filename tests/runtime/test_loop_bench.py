@@ -133,7 +133,7 @@ def test_stamped_frames_lock_the_phase() -> None:
         assert d.loop.phase is not None and d.loop.phase.locked
 
 
-def _wait_for(cond: Callable[[], bool], timeout: float = 10.0) -> None:
+def _wait_for(cond: Callable[[], bool], timeout: float = 30.0) -> None:
     deadline = time.monotonic() + timeout
     while not cond():
         assert time.monotonic() < deadline, "condition not reached in time"

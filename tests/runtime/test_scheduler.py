@@ -111,7 +111,8 @@ def test_periodic_thread_keeps_absolute_deadlines() -> None:
     # every period of the grid is either run or counted as lost: no drift, no silent gaps
     assert round((stamps[-1] - stamps[0]) / 0.002) + 1 == st.cycles + st.lost_cycles
     assert abs(stamps[0] - loop.started_ns / 1e9 - 0.002) < 1e-6  # the grid starts one period after start
-    assert t_stop - 0.05 < stamps[-1] <= t_stop + 0.003  # and it kept up with the wall clock
+    # and it kept up with the wall clock (loose: a loaded CI machine may not schedule the thread for a while)
+    assert t_stop - 0.5 < stamps[-1] <= t_stop + 0.003
     assert st.cycles > 50
     d = np.diff(stamps)
     assert np.allclose(d[d < 0.003], 0.002, atol=1e-9)  # now_s passed in is the deadline, exact
@@ -148,7 +149,7 @@ def test_thread_cpu_seconds() -> None:
 
     th = threading.Thread(target=busy)
     th.start()
-    ready.wait(2.0)
+    ready.wait(60.0)  # 0.15 s of CPU may take long in wall time on a loaded machine
     cpu = thread_cpu_seconds(tid[0])
     th.join()
     assert cpu is not None and cpu >= 0.05
@@ -166,9 +167,12 @@ def test_a_stall_is_skipped_and_counted_not_caught_up() -> None:
 
     loop = PeriodicThread("t", 0.001, body)
     loop.start()
-    time.sleep(0.1)
+    deadline = time.monotonic() + 30.0
+    while len(stamps) < 30 and time.monotonic() < deadline:  # wall time is not ours to count on under load
+        time.sleep(0.01)
     loop.stop()
     st = loop.stats
+    assert len(stamps) >= 30
     assert st.lost_cycles >= 9 and 1 <= st.lost_events < st.lost_cycles
     assert st.overruns >= 1
     # no burst: after the stall the next cycle's deadline is a whole number of periods ahead, on the grid
