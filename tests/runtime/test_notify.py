@@ -172,8 +172,9 @@ def _run_serve(d: FakeDaemon, path: str, stop: threading.Event, env: dict[str, s
         return real_stopping(status)
 
     n.stopping = stopping  # type: ignore[method-assign]
+    # daemon thread: a failing assertion must not leave the interpreter waiting for it at exit
     t = threading.Thread(target=lambda: code.append(serve(d, d.close, stop, period_s=0.001, notifier=n,
-                                                         status_every_s=0.05)))
+                                                         status_every_s=0.05)), daemon=True)
     t.start()
     return t, code
 
@@ -235,7 +236,8 @@ def test_serve_with_the_real_daemon_sends_safe_frames_on_stop(listener: tuple[st
     code: list[int] = []
     bench.__enter__()
     t = threading.Thread(target=lambda: code.append(serve(bench.daemon, bench.close, stop, period_s=0.001,
-                                                         notifier=Notifier(env={"NOTIFY_SOCKET": path}))))
+                                                         notifier=Notifier(env={"NOTIFY_SOCKET": path}))),
+                         daemon=True)
     t.start()
     try:
         deadline = time.monotonic() + 5.0

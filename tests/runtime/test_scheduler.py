@@ -147,7 +147,7 @@ def test_thread_cpu_seconds() -> None:
         ready.set()
         time.sleep(0.2)
 
-    th = threading.Thread(target=busy)
+    th = threading.Thread(target=busy, daemon=True)
     th.start()
     ready.wait(60.0)  # 0.15 s of CPU may take long in wall time on a loaded machine
     cpu = thread_cpu_seconds(tid[0])
