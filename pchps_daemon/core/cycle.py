@@ -53,6 +53,7 @@ class ControlCore:
         self.ctx = CycleContext()
         self._fault_reset_pulse = False
         self.obs = KinematicObserver(20.0, self.period_s)
+        self._obs_stale = True  # no position sample yet
         self.cmd = Command()
         self.sp = Setpoint()
         self.inp = ControlInput()
@@ -142,7 +143,16 @@ class ControlCore:
         if self.pending_cfg is not None and self.seq.stage is Stage.IDLE:
             self.reconfigure(self.pending_cfg)
         self.sup.filter_position(t, m)  # a spike is replaced by the last good sample before anything uses it
-        v = self.obs.update(m.y)
+        # the observer follows only real samples: before the first position frame (m.y still its default)
+        # or after a loss it would see a jump and report a phantom velocity that blocks reset and start
+        if m.age["position"] <= self.cfg.limits.stale_cycles:
+            if self._obs_stale:
+                self.obs.reset(m.y)
+                self._obs_stale = False
+            v = self.obs.update(m.y)
+        else:
+            self._obs_stale = True
+            v = self.obs.v
         seq, sp, cmd = self.seq, self.sp, self.cmd
         c = self.ctx  # what the press is acting on now: last cycle's command
         c.stage, c.stage_elapsed_s = seq.stage, seq.stage_elapsed(t)
