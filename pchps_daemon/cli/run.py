@@ -21,8 +21,10 @@ HELP = "run the daemon in the foreground"
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", help="daemon YAML (default: built-in defaults)")
-    p.add_argument("--simulate", action="store_true",
-                   help="host the virtual press in this process on the in-process virtual CAN bus")
+    p.add_argument("--simulate", nargs="?", const="process", choices=("process", "inprocess"),
+                   help="run against the virtual press, no CAN needed: 'process' (default) starts it as a child "
+                        "process linked by a socketpair CAN bus; 'inprocess' hosts it in this process on "
+                        "python-can's virtual bus (one interpreter: on a busy machine both share the GIL)")
     p.add_argument("--plant", help="virtual-press YAML for --simulate")
     p.add_argument("--interface", choices=("socketcan", "virtual"), help="override bus.interface")
     p.add_argument("--channel", help="override bus.channel")
@@ -49,7 +51,7 @@ def execute(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
-    if args.simulate:
+    if args.simulate == "inprocess":
         from ..runtime.simulated import SimulatedBench
         from ..virtual_press.settings import VirtualPressConfig
 
@@ -58,6 +60,28 @@ def execute(args: argparse.Namespace) -> int:
         bench.__enter__()
         daemon = bench.daemon
         closer = bench.close
+    elif args.simulate == "process":
+        from ..canbus.codec import Codec
+        from ..canbus.link import FEEDBACK_SOURCES
+        from ..runtime.daemon import Daemon
+        from ..runtime.press_process import PressProcess
+        from ..virtual_press.settings import VirtualPressConfig
+
+        if args.plant:
+            config_mod.load(VirtualPressConfig, args.plant)  # refuse a bad file here, with its one-line error
+        codec = Codec()
+        press = PressProcess(args.plant, [codec.frame_ids[n] for n in FEEDBACK_SOURCES])
+        if not press.wait_started(30.0):
+            press.close()
+            raise RuntimeError("the virtual press process sent nothing within 30 s")
+        sim_cfg = dataclasses.replace(cfg, bus=dataclasses.replace(cfg.bus, interface="virtual",
+                                                                   channel="socketpair"))
+        daemon = Daemon(sim_cfg, bus=press.bus, codec=codec)
+        daemon.start()
+
+        def closer() -> None:
+            daemon.close()
+            press.close()
     else:
         from ..runtime.daemon import Daemon
 

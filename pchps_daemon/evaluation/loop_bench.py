@@ -38,17 +38,16 @@ import os
 import select
 import shutil
 import socket
-import struct
 import subprocess
 import sys
 import time
 from collections.abc import Sequence
 from typing import Any
 
-import can
 import numpy as np
 
 from ..canbus.codec import Codec
+from ..canbus.socketpair import SocketPairBus
 from ..core.model import Stage
 from ..runtime.daemon import Daemon
 from ..runtime.scheduler import LoopStats, PeriodicThread, Ring
@@ -56,57 +55,7 @@ from ..settings import DaemonConfig
 from ..virtual_press.emulator import VirtualPress
 from ..virtual_press.settings import VirtualPressConfig
 
-_FRAME = struct.Struct("<IB3xd8s")  # arbitration id, dlc, pad, wall-clock send time, data
 WARMUP_S = 1.0  # after READY: the phase lock needs 200 frames, then settles
-
-
-class SocketPairBus(can.BusABC):
-    """One CAN frame per datagram on an AF_UNIX SOCK_SEQPACKET socket (bench transport, host-local)."""
-
-    def __init__(self, sock: socket.socket, receive_ids: Sequence[int] | None = None) -> None:
-        super().__init__(channel="socketpair")
-        # receive filter as a set lookup here, reported as already filtered: SocketCAN filters in the kernel
-        self._ids = None if receive_ids is None else frozenset(receive_ids)
-        self.sock = sock
-        sock.setblocking(False)
-        self.peer_closed = False
-        self.dropped = 0  # frames not sent because the peer's queue was full
-
-    def fileno(self) -> int:
-        return self.sock.fileno()
-
-    def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        data = bytes(msg.data)
-        try:
-            self.sock.send(_FRAME.pack(msg.arbitration_id, len(data), time.time(), data.ljust(8, b"\0")))
-        except BlockingIOError:
-            self.dropped += 1
-            raise can.CanOperationError("socketpair queue full") from None
-        except OSError as exc:
-            raise can.CanOperationError(f"socketpair send failed: {exc}") from None
-
-    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        while True:
-            try:
-                raw = self.sock.recv(64)
-            except BlockingIOError:
-                if not timeout or not select.select([self.sock], [], [], timeout)[0]:
-                    return None, True
-                timeout = 0.0
-                continue
-            except OSError as exc:
-                raise can.CanOperationError(f"socketpair receive failed: {exc}") from None
-            if not raw:
-                self.peer_closed = True
-                return None, True
-            can_id, dlc, stamp, data = _FRAME.unpack(raw)
-            if self._ids is None or can_id in self._ids:
-                return can.Message(timestamp=stamp, arbitration_id=can_id, is_extended_id=False, dlc=dlc,
-                                   data=data[:dlc], is_rx=True), True
-
-    def shutdown(self) -> None:
-        super().shutdown()
-        self.sock.close()
 
 
 # -- the virtual press process -----------------------------------------------------------------------
