@@ -1,6 +1,6 @@
 """Print the fault table with measured figures: detection time, time to the safe state, slide stop distance.
 
-Runs every case of ``tests/safety/test_fault_table.py`` on the pure-core rig (truth plant, lockstep,
+Runs every case of ``tests/faults/test_fault_table.py`` on the pure-core rig (truth plant, lockstep,
 deterministic) and prints, per case: the fault, its reaction floor, the time bound the test asserts, the
 detection time measured from the injection, the time from detection to the safe command, the slide speed at
 injection and how far the true slide travelled from detection to rest.
@@ -18,8 +18,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from pchps_daemon.core.faults import FLOOR
-from tests.safety.rig import Rig, ready_rig
-from tests.safety.test_fault_table import CASES, _rig_for
+from tests.faults.rig import Rig, ready_rig
+from tests.faults.test_fault_table import CASES, _rig_for
 
 
 def measure() -> list[dict[str, object]]:

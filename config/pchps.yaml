@@ -157,6 +157,7 @@ jog:
   lease_s: 0.15  # [s] [0.02, 1] a jog stops unless its client renews it within this
   limit_margin_m: 0.001  # [m] [0, 0.05] jog stops this far inside the soft limits
   arrive_tolerance_m: 0.0002  # [m] (1e-06, 0.005] a jog of a given distance ends this close to its end point
+  creep_speed_m_s: 0.001  # [m/s] (0, 0.01] slowest braking speed: keeps the pump above its dead zone to the end
 # The operator's control socket (ipc/) and where accepted parameter changes persist.
 socket:
   path: /run/pchps/pchps.sock  # control socket (Unix domain)

@@ -166,6 +166,8 @@ class JogSettings:
     limit_margin_m: float = param(0.001, "m", 0.0, 0.05, doc="jog stops this far inside the soft limits")
     arrive_tolerance_m: float = param(2e-4, "m", 1e-6, 0.005, lo_open=True,
                                       doc="a jog of a given distance ends this close to its end point")
+    creep_speed_m_s: float = param(0.001, "m/s", 0.0, 0.01, lo_open=True,
+                                   doc="slowest braking speed: keeps the pump above its dead zone to the end")
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,9 @@ def execute(args: argparse.Namespace) -> int:
         return 0
     from ..evaluation.loop_bench import run_loop_bench
 
+    if not 1.0 <= args.seconds <= 3600.0:
+        print(f"pchps bench loop: --seconds {args.seconds:g} out of range; allowed 1..3600", file=sys.stderr)
+        return 2
     if not 0 <= args.priority <= 99:
         print(f"pchps bench loop: --priority {args.priority} out of range; allowed 0..99", file=sys.stderr)
         return 2

@@ -112,6 +112,8 @@ class ControlCore:
             elif req.kind == "reset":
                 ok, msg = self.sup.reset(m, t)
                 self._fault_reset_pulse = True  # one FaultReset to the drive per request; it never enables
+                if ok:  # the spike filter restarts from the present reading: so must the observer, else the
+                    self._obs_stale = True  # step from the last filtered sample is a phantom overspeed
             elif req.kind in ("jog", "jog_renew", "jog_stop", "config"):
                 ok, msg = self._operator_request(req, t, m)
             else:

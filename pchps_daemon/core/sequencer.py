@@ -11,8 +11,9 @@ A stop request from any moving stage goes to STOPPING (pump ramps to zero, valve
 
 Jog (hold-to-run, spec of issue 7): IDLE -jog-> JOG -released / arrived / lease expired-> STOPPING -> IDLE.
 JOG drives the pump open loop at the jog speed converted by the nominal model (down: 1DT, A1/D; up: 2DT,
-A2/D), ramped at the jog acceleration, and brakes so that it stops at its end point: the asked distance, or
-the soft limit minus a margin, whichever is nearer. The lease is the client's: unless renewed within
+A2/D; plus the pump's dead zone), ramped at the jog acceleration, and brakes so that it stops at its end
+point: the asked distance, or the soft limit minus a margin, whichever is nearer (never slower than the
+creep speed before it arrives, so it cannot stall short of it). The lease is the client's: unless renewed within
 ``jog.lease_s`` the jog stops by itself and :attr:`Sequencer.jog_expired` tells the core to latch the fault.
 """
 
@@ -96,6 +97,8 @@ class Sequencer:
         self.jog_end_reason = ""
         self._jog_accel = 0.0
         self._jog_tol = 0.0
+        self._jog_creep = 0.0
+        self._jog_dead_zone = 0.0
         self._jog_rps_per_m_s = 0.0
 
     # -- requests ---------------------------------------------------------------------------------
@@ -155,8 +158,9 @@ class Sequencer:
         self.jog_lease_until = t + jog.lease_s
         self.jog_expired = False
         self.jog_end_reason = ""
-        self._jog_accel, self._jog_tol = jog.accel_m_s2, jog.arrive_tolerance_m
+        self._jog_accel, self._jog_tol, self._jog_creep = jog.accel_m_s2, jog.arrive_tolerance_m, jog.creep_speed_m_s
         self._jog_rps_per_m_s = area / model.pump_displacement
+        self._jog_dead_zone = model.pump_dead_zone
         self._enter(Stage.JOG, t)
         capped = f" (capped from {asked * 1e3:g} mm/s: reduced speed)" if asked > speed else ""
         return True, (f"jog {'down' if req.direction > 0 else 'up'} at {speed * 1e3:g} mm/s{capped}, "
@@ -173,7 +177,11 @@ class Sequencer:
         """Released, arrived or expired: ramp the pump down on the jog's valves, then idle."""
         if self.stage is Stage.JOG:
             self.jog_end_reason = reason
-            self.stop(t, self.jog_v * self._jog_rps_per_m_s)
+            self.stop(t, self._jog_rps())
+
+    def _jog_rps(self) -> float:
+        """Pump speed for the jog speed: flow feed-forward plus the pump's dead zone while moving."""
+        return self.jog_v * self._jog_rps_per_m_s + (self._jog_dead_zone if self.jog_v > 0.0 else 0.0)
 
     def _jog_valves(self) -> Valves:
         return JOG_DOWN_VALVES if self.jog_dir > 0 else JOG_UP_VALVES
@@ -189,7 +197,9 @@ class Sequencer:
             return
         # brake so the ramp-down ends on the end point: v <= sqrt(2 a (togo - tol))
         v_brake = math.sqrt(2.0 * self._jog_accel * max(0.0, togo - self._jog_tol))
-        target = min(self.jog_speed_m_s, v_brake)
+        # never slower than the creep speed until arrived: below it the pump's dead zone would stall the slide
+        # just short of its end point, and the jog would never end
+        target = min(self.jog_speed_m_s, max(v_brake, self._jog_creep))
         dv = self._jog_accel * period_s
         self.jog_v = min(target, self.jog_v + dv) if target >= self.jog_v else max(target, self.jog_v - dv)
 
@@ -265,7 +275,7 @@ class Sequencer:
         elif st is Stage.JOG:
             sp.mode = Mode.OPEN_LOOP
             sp.valves = self._jog_valves()
-            sp.speed_rps = self.jog_v * self._jog_rps_per_m_s
+            sp.speed_rps = self._jog_rps()
         elif st is Stage.STOPPING:
             elapsed = t - self.stage_t0
             ramp = max(0.0, abs(self._stop_speed) - 200.0 * elapsed)

@@ -13,8 +13,8 @@ DT = 0.001
 
 
 def run(seq: Sequencer, sp: Setpoint, t: float, y: float, seconds: float, renew: bool = True,
-        move: bool = True) -> tuple[float, float]:
-    """Integrate y with the commanded slide speed (ideal plant) for ``seconds``; returns (t, y)."""
+        move: bool = True, dead_zone_rps: float = 0.0) -> tuple[float, float]:
+    """Integrate y with the commanded slide speed (ideal plant, optional pump dead zone); returns (t, y)."""
     for _ in range(round(seconds / DT)):
         t += DT
         if renew and seq.stage is Stage.JOG:
@@ -23,7 +23,8 @@ def run(seq: Sequencer, sp: Setpoint, t: float, y: float, seconds: float, renew:
         if move and seq.stage in (Stage.JOG, Stage.STOPPING) and sp.mode is Mode.OPEN_LOOP:
             model = CFG.control.model
             area = model.area_cap if seq.jog_dir > 0 else model.area_rod
-            y += seq.jog_dir * sp.speed_rps * model.pump_displacement / area * DT
+            u = sp.speed_rps if sp.speed_rps > dead_zone_rps else 0.0
+            y += seq.jog_dir * u * model.pump_displacement / area * DT
     return t, y
 
 
@@ -108,3 +109,15 @@ def test_jog_only_from_idle() -> None:
     seq.start_cycle(0.0)
     ok, why = seq.start_jog(0.0, 0.1, JogRequest(1), CFG)
     assert not ok and "only start in idle" in why
+
+
+def test_a_pump_dead_zone_does_not_stall_the_jog_short_of_its_end() -> None:
+    """Braking towards the end would ask for less than the pump's dead zone; the creep speed keeps it going."""
+    dz = CFG.control.model.pump_dead_zone * 2.5  # the press's dead zone well above what the model knows
+    for direction in (1, -1):
+        seq, sp = Sequencer(CFG.cycle), Setpoint()
+        ok, _ = seq.start_jog(0.0, 0.1, JogRequest(direction, 0.005, 0.004), CFG)
+        assert ok
+        _, y = run(seq, sp, 0.0, 0.1, 5.0, dead_zone_rps=dz)
+        assert seq.stage is Stage.IDLE and seq.jog_end_reason.startswith("arrived"), seq.jog_end_reason
+        assert abs(y - (0.1 + direction * 0.004)) <= CFG.jog.arrive_tolerance_m + 1e-4

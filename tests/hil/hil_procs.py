@@ -17,6 +17,7 @@ import contextlib
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -32,8 +33,11 @@ from pchps_daemon.canbus.codec import Codec, FrameError
 from pchps_daemon.ipc.client import Client, ClientError
 
 IN_VM = os.environ.get("PCHPS_IN_VM") == "1"
-# 3.5 ms: the slowest loop the daemon's kinematic observer (20 Hz) accepts is just under 4 ms.
-VM_LOOP_PERIOD_S = 0.0035
+# 3.9 ms: the slowest loop the daemon's kinematic observer (20 Hz, core/cycle.py) accepts is just under 4 ms.
+VM_LOOP_PERIOD_S = 0.0039
+# In the VM (root, a kernel of its own) both loops run SCHED_FIFO, ahead of pytest, candump and the
+# daemon's socket threads; natively they run as an unprivileged bench would.
+VM_RT_PRIORITY = 50
 VM_PRESS_PERIOD_S = 0.01
 BIN = Path(sys.executable).parent
 
@@ -76,14 +80,19 @@ def daemon_settings(channel: str, sock: Path) -> dict[str, Any]:
         limits.update({"drive_enable_timeout_s": 2.0, "spool_mismatch_s": 0.5, "following_error_window_s": 0.1,
                        "frozen_window_s": 1.0, "torque_window_s": 1.0,
                        # the velocity estimate from 10 ms position samples that arrive in bursts after a
-                       # stall of the emulated CPU peaks at 2-4x the slide's real ~0.1 m/s
-                       "overspeed_m_s": 0.6})
-    return {
+                       # stall of the emulated CPU peaks at several times the slide's real ~0.1 m/s
+                       "overspeed_m_s": 1.0})
+    out: dict[str, Any] = {
         "bus": {"interface": "socketcan", "channel": channel, "receive_filters": True},
-        "loop": {"period_s": period},
+        "loop": {"period_s": period, "realtime_priority": VM_RT_PRIORITY if IN_VM else 0},
         "limits": limits,
         "socket": {"path": str(sock)},
     }
+    if period > 0.0016:
+        # The AIRC's ESO (default 300 rad/s) needs w_o Ts <= 0.5 (core/control/observer.py): at the VM's
+        # slower loop use the fastest bandwidth that allows. The offline reference uses the same setting.
+        out["control"] = {"airc": {"w_o": round(0.49 / period, 1)}}
+    return out
 
 
 def press_settings(channel: str) -> dict[str, Any]:
@@ -154,16 +163,26 @@ class Proc:
         return f"--- {self.name} ({self.log}) ---\n" + "\n".join(lines[-n:])
 
 
-def start_press(tmp: Path, channel: str, **overrides: Any) -> Proc:
-    cfg = press_settings(channel)
-    cfg.update(overrides)
-    yml = write_yaml(tmp / "virtual-press.yaml", cfg)
-    return Proc("pchps-virtual-press", [console_script("pchps-virtual-press"), "--config", str(yml)],
-                tmp / "virtual-press.log").start()
+def write_configs(tmp: Path, channel: str, sock: Path) -> tuple[Path, Path]:
+    """(daemon YAML, press YAML) for this run."""
+    return (write_yaml(tmp / "pchps.yaml", daemon_settings(channel, sock)),
+            write_yaml(tmp / "virtual-press.yaml", press_settings(channel)))
+
+
+def start_press(tmp: Path, channel: str) -> Proc:
+    yml = tmp / "virtual-press.yaml"
+    if not yml.exists():
+        write_yaml(yml, press_settings(channel))
+    argv = [console_script("pchps-virtual-press"), "--config", str(yml)]
+    if IN_VM and shutil.which("chrt"):
+        argv = ["chrt", "-f", str(VM_RT_PRIORITY - 1), *argv]
+    return Proc("pchps-virtual-press", argv, tmp / "virtual-press.log").start()
 
 
 def start_daemon(tmp: Path, channel: str, sock: Path, tag: str = "") -> Proc:
-    yml = write_yaml(tmp / "pchps.yaml", daemon_settings(channel, sock))
+    yml = tmp / "pchps.yaml"
+    if not yml.exists():
+        write_yaml(yml, daemon_settings(channel, sock))
     return Proc(f"pchps run{tag}", [console_script("pchps"), "run", "--config", str(yml),
                                      "--interface", "socketcan", "--channel", channel, "--state", ""],
                 tmp / f"daemon{tag}.log").start()
@@ -223,7 +242,7 @@ def wait_ready(client: Client, daemon: Proc, timeout: float | None = None) -> di
 
 @dataclass
 class Frame:
-    t: float  # monotonic receive time (s)
+    t: float  # the kernel's receive timestamp (wall clock, s: compare with time.time())
     name: str
     values: dict[str, float | int]
 
@@ -241,6 +260,16 @@ class Observer:
         self.bus = can.Bus(interface="socketcan", channel=self.channel, ignore_config=True,
                            receive_own_messages=False)
         self._names = {i: n for n, i in self.codec.frame_ids.items()}
+        # A CAN skb costs ~1 kB of receive buffer, so the default (~200 kB) holds a fraction of a second
+        # of the bus: ask for 8 MB (SO_RCVBUFFORCE as root, else up to the system's rmem_max).
+        sock = getattr(self.bus, "socket", None)
+        if sock is not None:
+            for opt in (getattr(socket, "SO_RCVBUFFORCE", 33), socket.SO_RCVBUF):
+                try:
+                    sock.setsockopt(socket.SOL_SOCKET, opt, 8 << 20)
+                    break
+                except OSError:
+                    continue
 
     def close(self) -> None:
         self.bus.shutdown()
@@ -263,7 +292,9 @@ class Observer:
             except FrameError:
                 self.undecodable += 1
                 continue
-            self.frames.append(Frame(time.monotonic(), name, vals))
+            # The kernel stamps each frame as it arrives; our read can come much later when this process
+            # waits behind the real-time loops, so judge timing by the stamp.
+            self.frames.append(Frame(msg.timestamp, name, vals))
 
     def clear(self) -> None:
         self.frames.clear()

@@ -78,6 +78,10 @@ class Bench:
 def bench(vcan_channel: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Bench]:
     tmp = tmp_path_factory.mktemp("hil")
     sock = tmp / "pchps.sock"
+    procs.write_configs(tmp, vcan_channel, sock)
+    # The offline reference first, while this process has the CPU to itself (in the VM the two real-time
+    # loops would leave it little).
+    offline = offline_table(tmp)
     press = procs.start_press(tmp, vcan_channel)
     daemon = procs.start_daemon(tmp, vcan_channel, sock)
     b: Bench | None = None
@@ -85,6 +89,7 @@ def bench(vcan_channel: str, tmp_path_factory: pytest.TempPathFactory) -> Iterat
         client = procs.connect(sock, daemon)
         obs = Observer(vcan_channel)
         b = Bench(tmp, vcan_channel, sock, press, daemon, client, obs)
+        b.artifacts["offline"] = offline
         procs.wait_ready(client, daemon)
         yield b
     finally:
@@ -186,12 +191,12 @@ def test_whole_cycle_over_vcan_matches_the_offline_run(bench: Bench) -> None:
     finally:
         dump.terminate()
         dump.wait(timeout=10)
-    b.artifacts["trace"] = trace
     assert seen_motion, f"the press never left idle: {s['state']}, faults {s['latched_faults']}"
     assert s["active_fault"] is None and not s["latched_faults"], f"cycle faulted: {s['latched_faults']}"
+    b.artifacts["trace"] = trace  # a whole cycle on the bus, for the cantools test
     cfg = config_mod.load(DaemonConfig, b.tmp / "pchps.yaml")
     hil_rows = np.concatenate(blocks)
-    off, target = offline_table(b.tmp)
+    off, target = b.artifacts["offline"]
     hil = stage_table(hil_rows, cfg, target)
     loop = s["loop"]
     print(f"\nHIL over {b.channel} (loop {cfg.loop.period_s * 1e3:g} ms, press "
@@ -216,8 +221,16 @@ def test_whole_cycle_over_vcan_matches_the_offline_run(bench: Bench) -> None:
 @needs_can_utils
 def test_candump_trace_of_the_cycle_decodes_with_cantools(bench: Bench) -> None:
     trace = bench.artifacts.get("trace")
-    if trace is None or not Path(trace).stat().st_size:
-        pytest.skip("no candump trace (the cycle test did not run)")
+    of_cycle = trace is not None and Path(trace).stat().st_size > 0
+    if not of_cycle:
+        # The cycle test did not leave a trace: take one of the idle bench (every frame is cyclic, so all
+        # eight are on the bus anyway); only the position check below needs the cycle.
+        trace = bench.tmp / "idle.candump.log"
+        with trace.open("w") as out:
+            dump = subprocess.Popen(["candump", "-L", bench.channel], stdout=out, stderr=subprocess.DEVNULL)
+            time.sleep(2.0 * SLOW)
+            dump.terminate()
+            dump.wait(timeout=10)
     cantools = procs.console_script("cantools")
     with Path(trace).open("rb") as fh:
         res = subprocess.run([cantools, "decode", "--single-line", str(DBC)], stdin=fh, capture_output=True,
@@ -236,13 +249,13 @@ def test_candump_trace_of_the_cycle_decodes_with_cantools(bench: Bench) -> None:
         decoded[hit] = decoded.get(hit, 0) + 1
     # Every frame of the DBC is on the bus during a cycle, each at about its cycle time.
     assert set(decoded) == names, decoded
-    assert decoded["PositionFeedback"] > 10 * decoded["ValveStatus"] / 10 > 0
+    assert decoded["PositionFeedback"] >= decoded["ValveStatus"] > 0  # 1 ms vs 10 ms frames (equal at 10 ms)
     # The slide reached the slow-down target: positions in the trace, decoded by cantools, say so.
     pos = [float(ln.split("Position: ")[1].split(" mm")[0]) for ln in lines if " PositionFeedback(" in ln]
-    hil = bench.artifacts.get("hil_table")
-    assert max(pos) > DaemonConfig().cycle.slow_down_start_m * 1e3, max(pos)
-    if hil:
-        print(f"\ncandump -L trace: {len(raw)} frames; decoded per frame: {decoded}; max position {max(pos)} mm")
+    if of_cycle:
+        assert max(pos) > DaemonConfig().cycle.slow_down_start_m * 1e3, max(pos)
+    print(f"\ncandump -L trace ({'cycle' if of_cycle else 'idle bench'}): {len(raw)} frames; decoded per frame: "
+          f"{decoded}; max position {max(pos)} mm")
 
 
 def _counters(b: Bench) -> tuple[int, dict[str, int]]:
@@ -316,7 +329,7 @@ def bus_with_arbitration(channel: str) -> Iterator[None]:
     qlen = qlen_file.read_text().strip()
     subprocess.run(["ip", "link", "set", "dev", channel, "txqueuelen", "1000"], check=False, capture_output=True)
     steps = [
-        ("qdisc", "add", "dev", channel, "root", "handle", "1:", "tbf", "rate", "1mbit", "burst", "2kb",
+        ("qdisc", "add", "dev", channel, "root", "handle", "1:", "tbf", "rate", FLOOD_RATE, "burst", "2kb",
          "latency", "50ms"),
         ("qdisc", "add", "dev", channel, "parent", "1:1", "handle", "10:", "prio", "bands", "2", "priomap",
          *(["1"] * 16)),
@@ -337,6 +350,10 @@ def bus_with_arbitration(channel: str) -> Iterator[None]:
         subprocess.run(["ip", "link", "set", "dev", channel, "txqueuelen", qlen], check=False, capture_output=True)
 
 
+# In the VM, cangen (C, but on an emulated CPU shared with two real-time Python loops) cannot outrun a
+# 1 Mbit/s bucket; 250 kbit/s is a standard CAN bitrate too, and pchps's own traffic at the VM's rates
+# (about 950 frames/s) still fits in it.
+FLOOD_RATE = "250kbit" if procs.IN_VM else "1mbit"
 SOURCE_LOST = {"position_lost", "pressure_p1_lost", "pressure_p2_lost", "drive_heartbeat_lost", "valve_io_lost"}
 
 
@@ -351,8 +368,10 @@ def test_cangen_flood_of_high_priority_frames_trips_the_timeouts_in_bounds(bench
         b.obs.clear()
         t0 = time.monotonic()
         # -I 001: one fixed high-priority ID; -g 0: no gap; -i: keep going when the queue is full (ENOBUFS).
-        res = subprocess.run(["timeout", str(flood_s), "cangen", b.channel, "-I", "001", "-L", "8", "-D", "i",
-                              "-g", "0", "-i"], capture_output=True, text=True, timeout=60 * SLOW)
+        gen = ["cangen", b.channel, "-I", "001", "-L", "8", "-D", "i", "-g", "0", "-i"]
+        if procs.IN_VM and shutil.which("chrt"):
+            gen = ["chrt", "-f", str(procs.VM_RT_PRIORITY - 5), *gen]  # below the loops, above the rest
+        res = subprocess.run(["timeout", str(flood_s), *gen], capture_output=True, text=True, timeout=60 * SLOW)
         t1 = time.monotonic()
         b.obs.pump(0.2)
     assert res.returncode in (0, 124), res.stderr  # 124: stopped by timeout, as intended
@@ -370,7 +389,7 @@ def test_cangen_flood_of_high_priority_frames_trips_the_timeouts_in_bounds(bench
     # After the flood the bus is free again: the press is seen, the faults clear, nothing was left broken.
     procs.wait_ready(b.client, b.daemon)
     reset_until_ready(b)
-    print(f"\ncangen flood ({flood_s:g} s, {t1 - t0:.2f} s measured) under 1 Mbit/s arbitration: "
+    print(f"\ncangen flood ({flood_s:g} s, {t1 - t0:.2f} s measured) under {FLOOD_RATE}/s arbitration: "
           f"{sorted({f['name'] for f in lost})}, first after {first - t0:.3f} s (bound {bound:.3f} s)")
 
 
@@ -388,7 +407,7 @@ def test_sigkill_mid_stroke_nodes_time_out_and_restart_comes_up_faulted(bench: B
     procs.wait_for("the slide 50 mm down", lambda: b.status()["position_mm"] > 50.0, 20 * SLOW, b.procs())
     b.obs.pump(0)
     b.obs.clear()
-    t_kill = time.monotonic()
+    t_kill = time.time()  # wall clock, as the kernel's frame stamps
     b.daemon.kill()
     b.client.close()
     # Nobody commands now. Watch the nodes for long enough to see them give up on their own.
@@ -431,7 +450,7 @@ def test_sigkill_mid_stroke_nodes_time_out_and_restart_comes_up_faulted(bench: B
     assert "restarted" in {f["name"] for f in s["latched_faults"]}
     b.obs.pump(0)
     b.obs.clear()
-    t0 = time.monotonic()
+    t0 = time.time()
     with pytest.raises(ClientError):
         b.client.call("cycle.start", {"condition": CONDITION})  # refused: fault latched
     b.obs.pump(1.0 * SLOW)
@@ -448,7 +467,7 @@ def test_sigkill_mid_stroke_nodes_time_out_and_restart_comes_up_faulted(bench: B
     reset_until_ready(b)
     b.obs.pump(0)
     b.obs.clear()
-    t1 = time.monotonic()
+    t1 = time.time()
     b.obs.pump(0.5 * SLOW)
     cmds = b.obs.of("ServoCommand", t1)
     assert cmds and all(float(f.values["SpeedSetpoint"]) == 0.0 for f in cmds)

@@ -88,7 +88,7 @@ def test_fuzz_the_daemon_answers_or_closes_and_keeps_its_loop(sb: SocketBench,
         c.sendall(b'{"v":1,"id":1,"op":"status"}\n')
         r = json.loads(c.makefile("rb").readline())
     assert r["ok"] and r["result"]["stage"]
-    assert sb.daemon.loop.progress > before
+    assert sb.wait(lambda: sb.daemon.loop.progress > before + 5, 2.0)  # the loop runs on
     assert sb.daemon.internal_errors == 0
 
 

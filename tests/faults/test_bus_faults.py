@@ -1,4 +1,7 @@
-"""End to end over the bus: daemon and virtual press on python-can's virtual bus, deterministic lockstep.
+"""End to end over the bus, the special cases: bus-off, interface down, e-stop log line, restarted daemon.
+
+The table of press faults over the bus is ``test_over_the_bus.py``; this file keeps the cases that need a
+hand on the daemon's receive path (error frames, a failing socket) or look at the log.
 
 Faults are switched in the virtual press (its fault-injection API: transducers, frames, drive, valves) or on
 the bus itself (crafted error frames, a receive path that fails). Every case checks the daemon's reaction
@@ -92,7 +95,7 @@ def running(stage: Stage, extra_s: float) -> Iterator[tuple[SimulatedBench, Snif
         yield bench, sniff
 
 
-def _inject_and_check(bench: SimulatedBench, sniff: Sniffer, inject: Callable[[float], None], code: FaultCode,
+def _inject_and_check(bench: SimulatedBench, sniff: Sniffer, inject: Callable[[float], object], code: FaultCode,
                       bound_s: float, stop_m: float | None = 0.006, safe_bound_s: float | None = None) -> float:
     d, press = bench.daemon, bench.press.press
     t_inj = press.time_s + 0.02
@@ -115,22 +118,6 @@ def _inject_and_check(bench: SimulatedBench, sniff: Sniffer, inject: Callable[[f
     return took
 
 
-def test_position_frames_stop_mid_stroke() -> None:
-    """The issue's example: position frames stop in fast-down -> safe-state commands within 4 cycles."""
-    with running(Stage.FAST_DOWN, 0.5) as (bench, sniff):
-        _inject_and_check(bench, sniff, lambda t: bench.press.press.inject("position_dropout", at_s=t),
-                          FaultCode.POSITION_LOST, 4 * CYCLE + 1e-9)
-        ok, msg = bench.request("reset")
-        assert not ok and "position frames missing" in msg
-        bench.press.press.clear()
-        _wait(lambda: bench.daemon.meas.age["position"] == 0)
-        t = bench.daemon.loop.t  # type: ignore[attr-defined]
-        ok, msg = bench.request("reset")
-        assert ok, msg
-        _wait(lambda: bench.daemon.loop.t >= t + 0.3)  # type: ignore[attr-defined]
-        assert not sniff.unsafe_after(t)  # reset moved nothing
-
-
 def test_bad_crc_on_every_position_frame() -> None:
     with running(Stage.FAST_DOWN, 0.5) as (bench, sniff):
         _inject_and_check(bench, sniff, lambda t: bench.press.press.inject("frame_bad_crc", frame="PositionFeedback",
@@ -142,7 +129,7 @@ def test_bad_crc_on_every_position_frame() -> None:
 
 def test_estop_over_the_bus_within_one_cycle_of_its_frame(caplog: pytest.LogCaptureFixture) -> None:
     caplog.set_level(logging.INFO, logger="pchps.daemon")
-    with running(Stage.SLOW_DOWN, 1.0) as (bench, sniff):
+    with running(Stage.FAST_DOWN, 0.3) as (bench, sniff):
         # ValveStatus comes every 10 ms: the e-stop is seen with the next one, and acted on in that cycle
         _inject_and_check(bench, sniff, lambda t: bench.press.press.inject("estop", at_s=t), FaultCode.ESTOP,
                           0.010 + 2 * CYCLE)
@@ -214,57 +201,6 @@ def test_interface_down_no_exception_storm() -> None:
         assert d.meas.bus_error == ""  # cleared by the first valid frame after the link came back
         ok, msg = bench.request("reset")
         assert ok, msg
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize(("fault", "params", "stage", "code", "bound_s"), [
-    ("frame_repeat_counter", {"frame": "PositionFeedback"}, Stage.FAST_DOWN, FaultCode.POSITION_LOST, 4 * CYCLE),
-    ("frame_wrong_length", {"frame": "PressureP1Feedback", "dlc": 4}, Stage.SLOW_DOWN, FaultCode.PRESSURE_P1_LOST,
-     4 * CYCLE),
-    ("frame_drop", {"frame": "ServoStatus", "probability": 1.0}, Stage.FAST_UP, FaultCode.DRIVE_HEARTBEAT_LOST,
-     4 * CYCLE),
-    ("frame_bad_crc", {"frame": "ValveStatus"}, Stage.HOLD, FaultCode.VALVE_IO_LOST, 0.040 + 2 * CYCLE),
-    ("position_sensor_error", {}, Stage.SLOW_DOWN, FaultCode.POSITION_SENSOR_ERROR, 2 * CYCLE),
-    ("pressure_open_wire", {"sensor": "p2"}, Stage.FAST_DOWN, FaultCode.PRESSURE_SENSOR_ERROR, 2 * CYCLE),
-    ("drive_fault", {}, Stage.FAST_UP, FaultCode.DRIVE_FAULT, 3 * CYCLE),
-    ("valve_io_error", {}, Stage.HOLD, FaultCode.VALVE_IO_ERROR, 0.010 + 2 * CYCLE),
-    ("frame_delay", {"frame": "PositionFeedback", "delay_s": 0.01}, Stage.FAST_DOWN, FaultCode.POSITION_LOST,
-     4 * CYCLE),
-    ("position_freeze", {}, Stage.FAST_DOWN, FaultCode.POSITION_FROZEN, 0.25 + 3 * CYCLE),
-    ("position_offset", {"offset_m": 0.005}, Stage.FAST_DOWN, FaultCode.POSITION_SPIKES, 3 * CYCLE),
-    ("position_out_of_range", {"end": "high"}, Stage.FAST_DOWN, FaultCode.POSITION_OUT_OF_RANGE, 3 * CYCLE),
-    ("drive_disable", {"state": "ready"}, Stage.SLOW_DOWN, FaultCode.DRIVE_NOT_ENABLED, 3 * CYCLE),
-    ("valve_stuck", {"solenoid": 2, "state": "open"}, Stage.FAST_DOWN, FaultCode.SPOOL_MISMATCH, 0.1),
-    ("spool_feedback_wrong", {"solenoid": 1}, Stage.SLOW_DOWN, FaultCode.SPOOL_MISMATCH, 0.010 + 2 * CYCLE),
-    ("estop", {"sto": 1}, Stage.FAST_UP, FaultCode.ESTOP, 0.010 + 2 * CYCLE),
-])
-def test_press_fault_over_the_bus(fault: str, params: dict[str, Any], stage: Stage, code: FaultCode,
-                                  bound_s: float) -> None:
-    with running(stage, 0.3) as (bench, sniff):
-        _inject_and_check(bench, sniff, lambda t: bench.press.press.inject(fault, at_s=t, **params), code, bound_s)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize(("fault", "params", "stage", "code", "bound_s"), [
-    ("pressure_offset", {"sensor": "p1", "offset_pa": 10e6}, Stage.FAST_DOWN, FaultCode.PRESSURE_IMPLAUSIBLE,
-     0.2 + 3 * CYCLE),
-    ("pressure_stuck", {"sensor": "p1"}, Stage.FAST_DOWN, FaultCode.PRESSURE_STUCK, 1.0 + 3 * CYCLE),
-    ("balance_leak", {"coeff_m3_s_pa": 1e-10}, Stage.HOLD, FaultCode.HOLD_DRIFT, 0.3),
-])
-def test_press_fault_over_the_bus_controlled_stop(fault: str, params: dict[str, Any], stage: Stage,
-                                                  code: FaultCode, bound_s: float) -> None:
-    """Controlled stops: the pump ramps down (<= 0.15 s from fast-down speed) before the safe state."""
-    with running(stage, 0.3) as (bench, sniff):
-        _inject_and_check(bench, sniff, lambda t: bench.press.press.inject(fault, at_s=t, **params), code, bound_s,
-                          stop_m=0.006 if fault != "balance_leak" else None, safe_bound_s=0.16)
-
-
-@pytest.mark.slow
-def test_extra_force_overspeed_over_the_bus() -> None:
-    """20 kN down in fast-down: overspeed; the slide runs on (the force exceeds what the balance valve holds)."""
-    with running(Stage.FAST_DOWN, 0.3) as (bench, sniff):
-        _inject_and_check(bench, sniff, lambda t: bench.press.press.inject("extra_force", force_n=2e4, at_s=t),
-                          FaultCode.OVERSPEED, 0.05, stop_m=None)
 
 
 def test_a_restarted_daemon_reports_faulted_on_its_status_frame() -> None:
