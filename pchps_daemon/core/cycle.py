@@ -17,8 +17,12 @@ from .control.registry import make_controller
 from .estimation import KinematicObserver
 from .faults import FaultCode, Level
 from .feedback import Command, Measurements
-from .model import DaemonState, Stage
+from .model import DaemonState, DriveState, Stage
 from .sequencer import Mode, Sequencer, Setpoint
+
+DRIVE_RESET_WAIT_S = 0.1
+"""How long a reset whose only cause is the drive's fault latch waits for the drive to acknowledge the
+FaultReset edge (its status comes every 1 ms) before it is answered."""
 
 TELEMETRY_FIELDS = ("t", "stage", "ref_pos", "ref_vel", "y", "error", "v_est", "p1", "p2", "u",
                     "drive_speed", "mode", "ctl_saturated", "ctl_u_unsat", "ctl_u_model", "ctl_u_feedback",
@@ -54,6 +58,7 @@ class ControlCore:
         self._fault_reset_pulse = False
         self.obs = KinematicObserver(20.0, self.period_s)
         self._obs_stale = True  # no position sample yet
+        self._pending_reset: tuple[Request, float] | None = None
         self.cmd = Command()
         self.sp = Setpoint()
         self.inp = ControlInput()
@@ -110,15 +115,35 @@ class ControlCore:
                 self.seq.stop(t, self._u)
                 msg = "stopping"
             elif req.kind == "reset":
-                ok, msg = self.sup.reset(m, t)
                 self._fault_reset_pulse = True  # one FaultReset to the drive per request; it never enables
-                if ok:  # the spike filter restarts from the present reading: so must the observer, else the
-                    self._obs_stale = True  # step from the last filtered sample is a phantom overspeed
+                causes = self.sup.persisting_causes(m)
+                if len(causes) == 1 and m.drive_state is DriveState.FAULT and self._pending_reset is None:
+                    # the only cause is the drive's own latch, which this request's FaultReset edge clears:
+                    # answer once the drive has reported back, so one operator reset is enough
+                    self._pending_reset = (req, t)
+                    continue
+                ok, msg = self._reset(m, t)
             elif req.kind in ("jog", "jog_renew", "jog_stop", "config"):
                 ok, msg = self._operator_request(req, t, m)
             else:
                 ok, msg = False, f"unknown request {req.kind!r}"
             self.replies.append((req, ok, msg))
+
+    def _reset(self, m: Measurements, t: float) -> tuple[bool, str]:
+        ok, msg = self.sup.reset(m, t)
+        if ok:  # the spike filter restarts from the present reading: so must the observer, else the
+            self._obs_stale = True  # step from the last filtered sample is a phantom overspeed
+        return ok, msg
+
+    def _finish_pending_reset(self, t: float, m: Measurements) -> None:
+        """A reset waiting for the drive to acknowledge its FaultReset (at most DRIVE_RESET_WAIT_S)."""
+        assert self._pending_reset is not None
+        req, t0 = self._pending_reset
+        if m.drive_state is DriveState.FAULT and t - t0 < DRIVE_RESET_WAIT_S:
+            return
+        self._pending_reset = None
+        ok, msg = self._reset(m, t)
+        self.replies.append((req, ok, msg))
 
     def _start_refused(self, condition: int | None, m: Measurements) -> str:
         """Refused: a cycle ending outside the soft limits, or starting below the fast-down end ('' = fine)."""
@@ -142,6 +167,8 @@ class ControlCore:
     def step(self, t: float, m: Measurements) -> Command:
         self.t = t
         self._apply_requests(t, m)
+        if self._pending_reset is not None:
+            self._finish_pending_reset(t, m)
         if self.pending_cfg is not None and self.seq.stage is Stage.IDLE:
             self.reconfigure(self.pending_cfg)
         self.sup.filter_position(t, m)  # a spike is replaced by the last good sample before anything uses it

@@ -135,11 +135,12 @@ class SimulatedBench:
         core = self.daemon.core
         req = Request(kind, condition)
         core.submit(req)
-        self.lockstep.step()
-        for r, ok, msg in list(core.replies):
-            if r is req:
-                core.replies.remove((r, ok, msg))
-                return ok, msg
+        for _ in range(round(1.0 / self.lockstep.period_s)):  # a reset may wait for the drive (a few cycles)
+            self.lockstep.step()
+            for r, ok, msg in list(core.replies):
+                if r is req:
+                    core.replies.remove((r, ok, msg))
+                    return ok, msg
         return False, "the control core did not answer"
 
     def prepare(self, timeout: float = 5.0) -> None:

@@ -8,11 +8,14 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
 import yaml
-from conftest import Cli
+
+if TYPE_CHECKING:  # for annotations only: a runtime import of "conftest" would pick whichever test
+    from conftest import Cli  # directory's conftest was imported first
 
 from pchps_daemon.cli.main import COMMANDS, main
 from pchps_daemon.cli.record import read_rows

@@ -127,10 +127,13 @@ class Rig:
 
     # -- operator -------------------------------------------------------------------------------------
     def request(self, kind: str, condition: int | None = None) -> tuple[bool, str]:
-        """Submit a request; it is answered in the next cycle."""
+        """Submit a request; it is answered in the next cycle (a reset waiting on the drive: a few later)."""
         self.core.submit(Request(kind, condition))
         n = len(self.replies)
-        self.step()
+        for _ in range(200):
+            self.step()
+            if len(self.replies) > n:
+                break
         assert len(self.replies) == n + 1
         _, ok, msg = self.replies[-1]
         return ok, msg

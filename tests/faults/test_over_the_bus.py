@@ -215,13 +215,8 @@ def test_fault_over_the_bus(case: Case) -> None:
         press.clear()
         bb.run(0.05)
         t_reset = bb.t
-        ok, msg = bb.request("reset")
-        if not ok and case.code is FaultCode.DRIVE_FAULT:
-            # the drive leaves FAULT only on the FaultReset edge this request sent: the second reset clears
-            assert msg.endswith(f"drive in fault (code {int(case.params.get('code', 1))})"), msg
-            bb.run(0.02)
-            ok, msg = bb.request("reset")
-        assert ok, msg
+        ok, msg = bb.request("reset")  # one reset is enough, a drive fault included: the core waits for the
+        assert ok, msg  # drive to acknowledge the FaultReset edge this request sent
         assert not sup.latched
         bb.run(0.2)
         assert not bb.tap.unsafe_since(t_reset) and bb.stage is Stage.IDLE

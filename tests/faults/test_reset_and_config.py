@@ -67,7 +67,7 @@ def test_start_refused_while_faulted_and_after_reset_needs_a_new_start() -> None
     assert ok, msg
 
 
-def test_reset_sends_one_drive_fault_reset_pulse_per_request() -> None:
+def test_one_reset_clears_a_drive_fault_with_one_fault_reset_pulse() -> None:
     rig = rig_in_stage(ready_rig(), Stage.FAST_UP, 0.3)
     rig.drive_fault = True
     rig.run(0.01)
@@ -81,9 +81,7 @@ def test_reset_sends_one_drive_fault_reset_pulse_per_request() -> None:
         pulses.append(rig.sent.fault_reset)
     assert pulses.count(True) == 1 and not rig.sent.enable
     _, ok, msg = rig.replies[-1]
-    assert not ok and "drive in fault" in msg  # that reset saw the drive still faulted ...
-    ok, msg = rig.request("reset")  # ... the next one finds it ready
-    assert ok, msg
+    assert ok, msg  # one request: the core waited for the drive to acknowledge the FaultReset edge
     rig.run(0.1)
     assert rig.sent.is_safe and rig.stage is Stage.IDLE
 
@@ -133,3 +131,15 @@ def test_escalating_an_unknown_fault_is_refused(tmp_path: Path) -> None:
     assert "hold_drfit" in str(e.value)
     cfg = cfgmod.load(DaemonConfig, _write(tmp_path, {"limits": {"escalate": "hold_drift"}}))
     assert cfg.limits.escalate == "hold_drift"
+
+
+def test_a_drive_that_stays_faulted_gets_the_reset_refused_after_the_wait() -> None:
+    rig = rig_in_stage(ready_rig(), Stage.FAST_UP, 0.3)
+    rig.drive_fault = True  # the cause inside the drive persists: FaultReset does not clear it
+    rig.run(0.01)
+    assert rig.latched(FaultCode.DRIVE_FAULT)
+    t0 = rig.t
+    ok, msg = rig.request("reset")
+    assert not ok and "drive in fault" in msg, msg
+    assert rig.t - t0 >= 0.1 - 1e-9  # answered only after the drive had its chance
+    assert rig.latched(FaultCode.DRIVE_FAULT) and rig.sent.is_safe
