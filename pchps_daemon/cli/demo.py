@@ -31,6 +31,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def execute(args: argparse.Namespace) -> int:
     import dataclasses
+    import logging
+
+    # the daemon logs every fault, the start-up "restarted" latch included; the demo reports faults itself
+    logging.getLogger("pchps").setLevel(logging.ERROR)
 
     cfg = config_mod.load(DaemonConfig, args.config) if args.config else DaemonConfig()
     if args.controller:
