@@ -32,6 +32,10 @@ test-hil: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/pchps bench plant --json
 	$(BIN)/pchps bench loop --seconds 60 --json
+	$(BIN)/pchps bench loop --seconds 60 --priority 80 --json || echo "bench loop: SCHED_FIFO not permitted here"
+	$(BIN)/python bench/controller_step.py
+	$(BIN)/python bench/fault_table.py
+	$(BIN)/python bench/ipc_flood.py --seconds 4
 
 lint: $(STAMP)
 	$(BIN)/ruff check pchps_daemon tests tools bench
