@@ -35,8 +35,9 @@ from pchps_daemon.ipc.client import Client, ClientError
 IN_VM = os.environ.get("PCHPS_IN_VM") == "1"
 # 3.9 ms: the slowest loop the daemon's kinematic observer (20 Hz, core/cycle.py) accepts is just under 4 ms.
 VM_LOOP_PERIOD_S = 0.0039
-# In the VM (root, a kernel of its own) both loops run SCHED_FIFO, ahead of pytest, candump and the
-# daemon's socket threads; natively they run as an unprivileged bench would.
+# In the VM (root, a kernel of its own) the virtual press runs SCHED_FIFO, ahead of pytest and candump, so
+# its frames keep coming. The daemon does not: its loop thread at FIFO holds the GIL against the daemon's
+# own socket thread, and status requests then starve (natively neither runs real-time).
 VM_RT_PRIORITY = 50
 VM_PRESS_PERIOD_S = 0.01
 BIN = Path(sys.executable).parent
@@ -84,7 +85,7 @@ def daemon_settings(channel: str, sock: Path) -> dict[str, Any]:
                        "overspeed_m_s": 1.0})
     out: dict[str, Any] = {
         "bus": {"interface": "socketcan", "channel": channel, "receive_filters": True},
-        "loop": {"period_s": period, "realtime_priority": VM_RT_PRIORITY if IN_VM else 0},
+        "loop": {"period_s": period, "realtime_priority": 0},
         "limits": limits,
         "socket": {"path": str(sock)},
     }
