@@ -199,3 +199,14 @@ class DaemonConfig:
         if not lim.soft_min_m <= c.top_m < c.slow_down_start_m <= lim.soft_max_m:
             raise ValueError(f"need soft_min_m <= cycle.top_m < cycle.slow_down_start_m <= soft_max_m, got "
                              f"{lim.soft_min_m:g}, {c.top_m:g}, {c.slow_down_start_m:g}, {lim.soft_max_m:g}")
+        # the AIRC's observer is a discrete filter: it is stable only with w_o * period <= 0.5. Refuse the
+        # combination here, at load, rather than let the daemon start and fault (or raise) in slow-down.
+        ctl, ts = self.control, self.loop.period_s
+        if "airc" in (ctl.slow_down, ctl.hold):
+            from .core.control.airc import AIRC_PRESETS
+
+            w_o = ctl.airc.w_o if ctl.airc_preset == "custom" else AIRC_PRESETS[ctl.airc_preset].w_o
+            if w_o * ts > 0.5:
+                where = "control.airc.w_o" if ctl.airc_preset == "custom" else f"airc preset {ctl.airc_preset!r}"
+                raise ValueError(f"{where} {w_o:g} rad/s is too fast for loop.period_s {ts:g} s: the observer "
+                                 f"needs w_o * period <= 0.5, so w_o <= {0.5 / ts:.0f} rad/s or a shorter period")

@@ -29,8 +29,8 @@ def test_shipped_configs_parse_and_match_the_schema_defaults() -> None:
 
 
 def test_valid_override(tmp_path: Path) -> None:
-    cfg = cfgmod.load(DaemonConfig, write(tmp_path, {"loop": {"period_s": 0.002}, "cycle": {"condition": 3}}))
-    assert cfg.loop.period_s == 0.002 and cfg.cycle.condition == 3
+    cfg = cfgmod.load(DaemonConfig, write(tmp_path, {"loop": {"period_s": 0.0005}, "cycle": {"condition": 3}}))
+    assert cfg.loop.period_s == 0.0005 and cfg.cycle.condition == 3
     assert cfg.limits == DaemonConfig().limits
 
 
@@ -93,3 +93,25 @@ def test_write_atomic_replaces_whole_file(tmp_path: Path) -> None:
     cfgmod.write_atomic(p, "new content")
     assert p.read_text() == "new content"
     assert [f.name for f in tmp_path.iterdir()] == ["x.yaml"]
+
+
+def test_a_loop_period_the_airc_observer_cannot_run_at_is_refused_at_load(tmp_path: Path) -> None:
+    path = write(tmp_path, {"loop": {"period_s": 0.004}})
+    with pytest.raises(ConfigError) as ei:
+        cfgmod.load(DaemonConfig, path)
+    msg = str(ei.value)
+    assert str(path) in msg and "control.airc.w_o 300 rad/s is too fast for loop.period_s 0.004 s" in msg
+    # the same period with a slower observer, or with PID in both closed-loop stages, is fine
+    cfgmod.load(DaemonConfig, write(tmp_path, {"loop": {"period_s": 0.004}, "control": {"airc": {"w_o": 120.0}}}))
+    cfgmod.load(DaemonConfig, write(tmp_path, {"loop": {"period_s": 0.01},
+                                               "control": {"slow_down": "pid", "hold": "pid"}}))
+
+
+def test_every_allowed_period_builds_a_control_core() -> None:
+    import dataclasses
+
+    from pchps_daemon.core.cycle import ControlCore
+
+    for period in (0.0005, 0.001, 0.004, 0.01):
+        base = DaemonConfig(control=dataclasses.replace(DaemonConfig().control, slow_down="pid", hold="pid"))
+        ControlCore(dataclasses.replace(base, loop=dataclasses.replace(base.loop, period_s=period)))

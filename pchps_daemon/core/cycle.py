@@ -56,7 +56,8 @@ class ControlCore:
         self.sup = Supervisor(cfg.limits, self.period_s, cfg.cycle, cfg.control.model)
         self.ctx = CycleContext()
         self._fault_reset_pulse = False
-        self.obs = KinematicObserver(20.0, self.period_s)
+        # 20 Hz at 1 kHz; slower loops get the fastest bandwidth the discrete observer is stable with
+        self.obs = KinematicObserver(min(20.0, 0.5 / (2.0 * math.pi * self.period_s)), self.period_s)
         self._obs_stale = True  # no position sample yet
         self._pending_reset: tuple[Request, float] | None = None
         self.cmd = Command()

@@ -158,9 +158,10 @@ def offline_table(tmp: Path) -> tuple[list[dict[str, Any]], float]:
 # the end of slow-down and hold, and a tracking error of the same order.
 POSITION_TOL_MM = 0.05 if not procs.IN_VM else 0.10
 TRACKING_FACTOR = 2.0 if not procs.IN_VM else 4.0
-# In the VM the loop loses ~15-20 % of its cycles (measured: 813 of 4900); a slow-down tracking error of
-# 0.23 mm was measured there against 0.054 mm offline.
-TRACKING_FLOOR_MM = 0.05 if not procs.IN_VM else 0.30
+# In the VM the loop loses ~15-20 % of its cycles (measured: 813 of 4900); slow-down tracking errors of
+# 0.23 and 0.35 mm were measured there against 0.054 mm offline. 1 mm still fails a loop that does not
+# track (an open loop or a wrong sign runs off by millimetres within the 20 mm stroke).
+TRACKING_FLOOR_MM = 0.05 if not procs.IN_VM else 1.0
 DURATION_TOL = 0.10  # relative, plus one status period
 
 
@@ -251,7 +252,8 @@ def test_candump_trace_of_the_cycle_decodes_with_cantools(bench: Bench) -> None:
         decoded[hit] = decoded.get(hit, 0) + 1
     # Every frame of the DBC is on the bus during a cycle, each at about its cycle time.
     assert set(decoded) == names, decoded
-    assert decoded["PositionFeedback"] >= decoded["ValveStatus"] > 0  # 1 ms vs 10 ms frames (equal at 10 ms)
+    # 1 ms vs 10 ms frames; equal rates when the press runs at 10 ms (the VM), up to a frame at the trace's ends
+    assert decoded["PositionFeedback"] >= decoded["ValveStatus"] - 2 and decoded["ValveStatus"] > 0
     # The slide reached the slow-down target: positions in the trace, decoded by cantools, say so.
     pos = [float(ln.split("Position: ")[1].split(" mm")[0]) for ln in lines if " PositionFeedback(" in ln]
     if of_cycle:

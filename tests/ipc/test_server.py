@@ -216,7 +216,7 @@ def test_param_set_validates_persists_audits_and_applies_at_standstill(idle: Soc
     mine = [e for e in lines if e["op"] == "param.set" and e["new"] == 1.25]
     assert [e["phase"] for e in mine] == ["request", "result"]  # logged before it took effect
     assert mine[0]["uid"] == os.getuid() and mine[0]["pid"] == os.getpid() and mine[0]["old"] == old
-    restart = c.call("param.set", {"name": "loop.period_s", "value": 0.002})
+    restart = c.call("param.set", {"name": "loop.period_s", "value": 0.0005})
     assert restart["ok"] and restart["result"]["applies"] == "applies at the next daemon start"
     assert idle.daemon.core.period_s == 0.001
     assert c.call("param.set", {"name": "socket.path", "value": "/tmp/x"})["error"]["code"] == "refused"
