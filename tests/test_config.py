@@ -115,3 +115,8 @@ def test_every_allowed_period_builds_a_control_core() -> None:
     for period in (0.0005, 0.001, 0.004, 0.01):
         base = DaemonConfig(control=dataclasses.replace(DaemonConfig().control, slow_down="pid", hold="pid"))
         ControlCore(dataclasses.replace(base, loop=dataclasses.replace(base.loop, period_s=period)))
+
+
+def test_the_desktop_simulation_config_loads() -> None:
+    cfg = cfgmod.load(DaemonConfig, Path(__file__).resolve().parents[1] / "config" / "simulate.yaml")
+    assert cfg.limits.stale_cycles == 20 and cfg.loop == DaemonConfig().loop

@@ -70,7 +70,8 @@ def execute(args: argparse.Namespace) -> int:
         if args.plant:
             config_mod.load(VirtualPressConfig, args.plant)  # refuse a bad file here, with its one-line error
         codec = Codec()
-        press = PressProcess(args.plant, [codec.frame_ids[n] for n in FEEDBACK_SOURCES])
+        press = PressProcess(args.plant, [codec.frame_ids[n] for n in FEEDBACK_SOURCES],
+                             priority=cfg.loop.realtime_priority)
         if not press.wait_started(30.0):
             press.close()
             raise RuntimeError("the virtual press process sent nothing within 30 s")

@@ -28,9 +28,11 @@ from ..canbus.socketpair import SocketPairBus
 class PressProcess:
     """Start the child; ``bus`` is the daemon's end of the link."""
 
-    def __init__(self, plant_config: str | None = None, receive_ids: Sequence[int] | None = None) -> None:
+    def __init__(self, plant_config: str | None = None, receive_ids: Sequence[int] | None = None,
+                 priority: int = 0) -> None:
         a, b = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-        argv = [sys.executable, "-m", "pchps_daemon.runtime.press_process", "--fd", str(b.fileno())]
+        argv = [sys.executable, "-m", "pchps_daemon.runtime.press_process", "--fd", str(b.fileno()),
+                "--priority", str(priority)]
         if plant_config:
             argv += ["--config", plant_config]
         self.child = subprocess.Popen(argv, pass_fds=(b.fileno(),))
@@ -51,7 +53,7 @@ class PressProcess:
             self.child.wait(timeout)
 
 
-def _serve(fd: int, config: str | None) -> int:
+def _serve(fd: int, config: str | None, priority: int = 0) -> int:
     from .. import config as config_mod
     from ..virtual_press.emulator import VirtualPress
     from ..virtual_press.settings import VirtualPressConfig
@@ -62,7 +64,9 @@ def _serve(fd: int, config: str | None) -> int:
     bus = SocketPairBus(socket.socket(fileno=fd),
                         [codec.frame_ids["ServoCommand"], codec.frame_ids["ValveCommand"]])
     press = VirtualPress(cfg, bus, codec)
-    loop = PeriodicThread("pchps-virtual-press", cfg.period_s, press.step)
+    # the press's node thread gets the daemon loop's SCHED_FIFO priority when that is allowed: a stalled
+    # "transducer" would otherwise trip the daemon's frame timeouts on a machine the daemon itself keeps up on
+    loop = PeriodicThread("pchps-virtual-press", cfg.period_s, press.step, fifo_priority=priority)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the daemon, which then closes the link
@@ -82,8 +86,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(description="virtual press child process on a socketpair CAN bus")
     p.add_argument("--fd", type=int, required=True, help="inherited socket (one CAN frame per datagram)")
     p.add_argument("--config", help="virtual-press YAML")
+    p.add_argument("--priority", type=int, default=0, help="SCHED_FIFO priority of the node thread; 0 = normal")
     a = p.parse_args(argv)
-    return _serve(a.fd, a.config)
+    return _serve(a.fd, a.config, a.priority)
 
 
 if __name__ == "__main__":
