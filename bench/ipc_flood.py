@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
 import tempfile
 import time
@@ -25,28 +24,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pchps_daemon.ipc.testing import SocketBench  # noqa: E402
-
-FLOODER = r"""
-import socket, sys, time
-path, payload = sys.argv[1], bytes.fromhex(sys.argv[2])
-end = time.monotonic() + float(sys.argv[3])
-n = 0
-while time.monotonic() < end:
-    try:
-        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
-            s.settimeout(1.0)
-            s.connect(path)
-            while time.monotonic() < end:
-                s.sendall(payload)
-                n += len(s.recv(65536))
-    except OSError:
-        time.sleep(0.01)
-print(n)
-"""
-
-PAYLOADS = [b'{"v":1,"id":1,"op":"status"}\n' * 20, b"garbage\n" * 4 + b'{"v":1,"id":2,"op":"hello"}\n',
-            b"[" * 4000 + b"\n", b'{"v":1,"id":3,"op":"param.list"}\n']
+from pchps_daemon.ipc.testing import FLOOD_PAYLOADS, SocketBench, start_flooders  # noqa: E402
 
 
 def window(sb: SocketBench, seconds: float) -> dict[str, Any]:
@@ -72,9 +50,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as d, SocketBench(d, realtime=True) as sb:
         time.sleep(1.0)
         quiet = window(sb, a.seconds)
-        procs = [subprocess.Popen([sys.executable, "-c", FLOODER, sb.socket_path, PAYLOADS[i % 4].hex(),
-                                   str(a.seconds + 1.5)], stdout=subprocess.PIPE, text=True)
-                 for i in range(a.clients)]
+        procs = start_flooders(sb.socket_path, [FLOOD_PAYLOADS[i % 4] for i in range(a.clients)], a.seconds + 1.5)
         time.sleep(0.5)
         loud = window(sb, a.seconds)
         replies = [int(p.communicate(timeout=30)[0] or 0) for p in procs]

@@ -276,7 +276,7 @@ class Plant:
         # ---- coefficients to locals
         a1, a2, stroke, v01, v02, k_es, c_es, m, mg = c.a1, c.a2, c.stroke, c.v01, c.v02, c.k_es, c.c_es, c.mass, c.mg
         v1min, v2min = 0.05 * v01, 0.05 * v02
-        pdep, boil, a0, ikap, kap, bc, pvap = c.pdep, c.beta_oil, c.air_a0, c.inv_kappa, c.kappa, c.beta_c, c.p_vap
+        pdep, bc, pvap = c.pdep, c.beta_c, c.p_vap
         disp, cp, ndz, check, v0p = c.disp, c.c_p, c.n_dz, c.check, c.v0p
         j2pi, tmax, kp, bm = c.j2pi, c.t_max, c.kp, c.b_m2pi
         dtq = disp / _TWO_PI
@@ -390,25 +390,8 @@ class Plant:
             vol2 = v02 + a2 * (stroke - y)
             if vol2 < v2min:
                 vol2 = v2min
-            if pdep:
-                pa = p1 + 1e5
-                if pa < 1e4:
-                    pa = 1e4
-                aa = a0 * (1e5 / pa) ** ikap
-                xx = aa / (1.0 + aa)
-                b1 = 1.0 / ((1.0 - xx) / boil + xx / (kap * pa))
-                pa = p2 + 1e5
-                if pa < 1e4:
-                    pa = 1e4
-                aa = a0 * (1e5 / pa) ** ikap
-                xx = aa / (1.0 + aa)
-                b2 = 1.0 / ((1.0 - xx) / boil + xx / (kap * pa))
-                pa = p0 + 1e5
-                if pa < 1e4:
-                    pa = 1e4
-                aa = a0 * (1e5 / pa) ** ikap
-                xx = aa / (1.0 + aa)
-                b0 = 1.0 / ((1.0 - xx) / boil + xx / (kap * pa))
+            if pdep:  # E8, the same function derivatives() uses
+                b0, b1, b2 = bulk_modulus(c, p0), bulk_modulus(c, p1), bulk_modulus(c, p2)
             else:
                 b0 = b1 = b2 = bc
             # pump (E5)

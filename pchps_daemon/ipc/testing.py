@@ -13,11 +13,15 @@ wall time -- so a test cannot fail because the machine is busy, only because the
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
 
+from ..core.model import Stage
 from ..runtime.simulated import SimulatedBench
 from ..settings import DaemonConfig
 from ..virtual_press.settings import VirtualPressConfig
@@ -100,6 +104,17 @@ class SocketBench:
     def reset(self) -> tuple[bool, str]:
         return self.daemon.request("reset")
 
+    def make_idle(self) -> SocketBench:
+        """Stop whatever runs, wait for idle, clear faults, drop the motion owner (one test's leftovers)."""
+        self.daemon.request("stop")
+        if not self.wait(lambda: self.daemon.core.seq.stage is Stage.IDLE):
+            raise RuntimeError(f"daemon did not come to idle: {self.daemon.core.seq.stage.name}")
+        ok, msg = self.reset()
+        if not ok:
+            raise RuntimeError(f"reset refused: {msg}")
+        self.service.owner = None
+        return self
+
     def wait(self, pred: object, timeout: float = 10.0) -> bool:
         """Poll ``pred()`` until true or ``timeout`` wall seconds pass."""
         assert callable(pred)
@@ -109,3 +124,35 @@ class SocketBench:
                 return True
             time.sleep(0.01)
         return bool(pred())
+
+
+FLOODER = r"""
+import socket, sys, time
+path, payload = sys.argv[1], bytes.fromhex(sys.argv[2])
+end = time.monotonic() + float(sys.argv[3])
+n = 0
+while time.monotonic() < end:
+    try:
+        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
+            s.settimeout(1.0)
+            s.connect(path)
+            while time.monotonic() < end:
+                s.sendall(payload)
+                n += len(s.recv(65536))
+    except OSError:
+        time.sleep(0.01)
+print(n)
+"""
+"""A flooding client: sends ``payload`` as fast as the server answers for N seconds, prints bytes received."""
+
+
+FLOOD_PAYLOADS = (b'{"v":1,"id":1,"op":"status"}\n' * 20, b"garbage\n" * 4 + b'{"v":1,"id":2,"op":"hello"}\n',
+                  b"[" * 4000 + b"\n", b'{"v":1,"id":3,"op":"param.list"}\n')
+"""Status spam, garbage then a valid request, a deeply nested line, the most expensive read."""
+
+
+def start_flooders(path: str, payloads: Sequence[bytes], seconds: float) -> list[subprocess.Popen[str]]:
+    """One flooding client process per payload (other processes, as in real life, so only the server's own
+    work shares the daemon's GIL); each prints the bytes it got back when it ends."""
+    return [subprocess.Popen([sys.executable, "-c", FLOODER, path, p.hex(), str(seconds)], stdout=subprocess.PIPE,
+                             text=True) for p in payloads]

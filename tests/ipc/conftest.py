@@ -9,7 +9,6 @@ from typing import Any
 
 import pytest
 
-from pchps_daemon.core.model import Stage
 from pchps_daemon.ipc.testing import SocketBench
 from pchps_daemon.settings import DaemonConfig, JogSettings
 
@@ -24,12 +23,7 @@ def sb(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SocketBench]:
 @pytest.fixture
 def idle(sb: SocketBench) -> SocketBench:
     """The module's daemon, reset, idle, with no motion owner."""
-    sb.daemon.request("stop")
-    assert sb.wait(lambda: sb.daemon.core.seq.stage is Stage.IDLE)
-    ok, msg = sb.reset()
-    assert ok, msg
-    sb.service.owner = None
-    return sb
+    return sb.make_idle()
 
 
 class Raw:

@@ -6,8 +6,6 @@ from __future__ import annotations
 import contextlib
 import json
 import socket
-import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -17,7 +15,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from pchps_daemon.ipc.protocol import MAX_REQUEST_BYTES
-from pchps_daemon.ipc.testing import SocketBench
+from pchps_daemon.ipc.testing import FLOOD_PAYLOADS, SocketBench, start_flooders
 from pchps_daemon.settings import DaemonConfig
 
 # big inputs are drawn as (kind, size) and built in the test, so hypothesis never has to print 30 kB reprs
@@ -92,31 +90,6 @@ def test_fuzz_the_daemon_answers_or_closes_and_keeps_its_loop(sb: SocketBench,
     assert sb.daemon.internal_errors == 0
 
 
-FLOODER = r"""
-import socket, sys, time
-path, payload = sys.argv[1], bytes.fromhex(sys.argv[2])
-end = time.monotonic() + float(sys.argv[3])
-n = 0
-while time.monotonic() < end:
-    try:
-        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
-            s.settimeout(1.0)
-            s.connect(path)
-            while time.monotonic() < end:
-                s.sendall(payload)
-                n += len(s.recv(65536))
-    except OSError:
-        time.sleep(0.01)
-print(n)
-"""
-
-
-def _flooders(path: str, payloads: list[bytes], seconds: float) -> list[subprocess.Popen[str]]:
-    """Clients are other processes (as in real life), so only the server's own work shares our GIL."""
-    return [subprocess.Popen([sys.executable, "-c", FLOODER, path, p.hex(), str(seconds)], stdout=subprocess.PIPE,
-                             text=True) for p in payloads]
-
-
 def _window(sb: SocketBench, seconds: float) -> dict[str, float]:
     st0 = sb.daemon.loop.stats
     c0, l0, t0 = st0.cycles, st0.lost_cycles, time.monotonic()
@@ -132,9 +105,7 @@ def test_flooding_clients_do_not_take_cycles_from_the_loop(tmp_path: Path) -> No
     with SocketBench(tmp_path, cfg, realtime=True) as sb:
         time.sleep(0.5)
         quiet = _window(sb, 2.0)
-        payloads = [b'{"v":1,"id":1,"op":"status"}\n' * 20, b"garbage\n" * 4 + b'{"v":1,"id":2,"op":"hello"}\n',
-                    b"[" * 4000 + b"\n", b'{"v":1,"id":3,"op":"param.list"}\n']
-        procs = _flooders(sb.socket_path, payloads, 3.0)
+        procs = start_flooders(sb.socket_path, FLOOD_PAYLOADS, 3.0)
         try:
             time.sleep(0.6)
             loud = _window(sb, 2.0)
