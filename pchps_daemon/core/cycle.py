@@ -31,9 +31,17 @@ TELEMETRY_FIELDS = ("t", "stage", "ref_pos", "ref_vel", "y", "error", "v_est", "
 columns are the active controller's terms (0 in open loop): raw-command clipped flag, raw command, model /
 feed-forward part (AIRC ua, PIDFF u_ff), feedback part (AIRC us, PID p + d), integral state (AIRC I_s in
 m/s^2, PID integral in rev/s), observer velocity and disturbance, AIRC estimates theta1..3."""
-_CTL_KEYS = (("saturated", "saturated"), ("u_unsat", "u_unsat"), ("ua", "ff_term"), ("us", "fb_term"),
-             ("alpha2s2", "i_term"), ("v_hat", "v_meas"), ("d_hat", ""), ("theta1", ""), ("theta2", ""),
-             ("theta3", ""))
+_CTL_START = TELEMETRY_FIELDS.index("ctl_saturated")
+_CTL_ZEROS = (0.0,) * (len(TELEMETRY_FIELDS) - _CTL_START)
+"""The ``ctl_*`` and theta columns in open loop (the controller fills them in closed loop, see
+:meth:`PositionController.fill_telemetry`)."""
+
+# Hot-path constants: in CPython 3.11 reading an enum member through its class (``Stage.IDLE``) costs about
+# 70 ns, a module global about 5 ns; ``step`` compares a dozen of them every cycle.
+_IDLE, _SLOW_DOWN, _STOPPING = Stage.IDLE, Stage.SLOW_DOWN, Stage.STOPPING
+_SAFE, _OPEN_LOOP, _CLOSED_LOOP = Mode.SAFE, Mode.OPEN_LOOP, Mode.CLOSED_LOOP
+_SAFE_STOP, _CONTROLLED_STOP = Level.SAFE_STOP, Level.CONTROLLED_STOP
+_SOL_OFF = (False, False, False, False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,6 +80,8 @@ class ControlCore:
         self._sol_t = 0.0
         self._enable_t: float | None = None
         self._u = 0.0
+        self._valves = sp_valves = self.sp.valves  # the last valve pattern and its solenoid tuple (see step)
+        self._valves_sol = sp_valves.as_tuple()
         self.sup.raise_fault(FaultCode.RESTARTED, "daemon started: no motion until an operator reset", 0.0)
 
     # -- controllers ------------------------------------------------------------------------------
@@ -166,63 +176,83 @@ class ControlCore:
 
     # -- the cycle ----------------------------------------------------------------------------------
     def step(self, t: float, m: Measurements) -> Command:
+        # 1 kHz path: attributes read more than once are held in locals, enum members are module globals
+        # (see _IDLE), and the controller writes its terms straight into the row (fill_telemetry)
         self.t = t
-        self._apply_requests(t, m)
+        if self.requests:
+            self._apply_requests(t, m)
         if self._pending_reset is not None:
             self._finish_pending_reset(t, m)
-        if self.pending_cfg is not None and self.seq.stage is Stage.IDLE:
+        seq, sup, sp, cmd = self.seq, self.sup, self.sp, self.cmd
+        if self.pending_cfg is not None and seq.stage is _IDLE:
             self.reconfigure(self.pending_cfg)
-        self.sup.filter_position(t, m)  # a spike is replaced by the last good sample before anything uses it
+        sup.filter_position(t, m)  # a spike is replaced by the last good sample before anything uses it
         # the observer follows only real samples: before the first position frame (m.y still its default)
         # or after a loss it would see a jump and report a phantom velocity that blocks reset and start
+        y = m.y
+        obs = self.obs
         if m.age["position"] <= self.cfg.limits.stale_cycles:
             if self._obs_stale:
-                self.obs.reset(m.y)
+                obs.reset(y)
                 self._obs_stale = False
-            v = self.obs.update(m.y)
+            v = obs.update(y)
         else:
             self._obs_stale = True
-            v = self.obs.v
-        seq, sp, cmd = self.seq, self.sp, self.cmd
+            v = obs.v
+        ref = sp.ref
+        closed = sp.mode is _CLOSED_LOOP
         c = self.ctx  # what the press is acting on now: last cycle's command
-        c.stage, c.stage_elapsed_s = seq.stage, seq.stage_elapsed(t)
-        c.ref_pos = sp.ref[0] if sp.mode is Mode.CLOSED_LOOP else None
-        c.ref_vel, c.v_est, c.u_cmd, c.sol_cmd = sp.ref[1], v, cmd.speed_rps, cmd.sol
+        c.stage = stage = seq.stage
+        c.stage_elapsed_s = t - seq.stage_t0  # seq.stage_elapsed(t), inlined
+        c.ref_pos = ref[0] if closed else None
+        c.ref_vel, c.v_est, c.u_cmd, c.sol_cmd = ref[1], v, cmd.speed_rps, cmd.sol
         c.sol_cmd_age_s, c.drive_expected = t - self._sol_t, cmd.enable
-        c.enable_age_s = 0.0 if self._enable_t is None else t - self._enable_t
-        self.sup.check(t, m, c)
-        level = self.sup.level
-        if level is Level.SAFE_STOP:
+        enable_t = self._enable_t
+        c.enable_age_s = 0.0 if enable_t is None else t - enable_t
+        sup.check(t, m, c)
+        level = sup.level if sup.latched else None  # the property walks the latched faults: skip it when none
+        if level is _SAFE_STOP:
             seq.abort(t)
-        elif level is Level.CONTROLLED_STOP and seq.stage not in (Stage.IDLE, Stage.STOPPING):
-            seq.stop(t, 0.0 if self.sup.pump_zero else self._u)
-        changed = seq.step(t, m.y, v, m.p1, sp, self.period_s)
+        elif level is _CONTROLLED_STOP and stage is not _IDLE and stage is not _STOPPING:
+            seq.stop(t, 0.0 if sup.pump_zero else self._u)
+        changed = seq.step(t, y, v, m.p1, sp, self.period_s)
         if seq.jog_expired:
             seq.jog_expired = False
-            self.sup.raise_fault(FaultCode.JOG_LEASE_EXPIRED, f"jog stopped: {seq.jog_end_reason}", t)
+            sup.raise_fault(FaultCode.JOG_LEASE_EXPIRED, f"jog stopped: {seq.jog_end_reason}", t)
+        stage, mode = seq.stage, sp.mode
         u = 0.0
-        if sp.mode is Mode.CLOSED_LOOP:
-            name = self.cfg.control.slow_down if seq.stage is Stage.SLOW_DOWN else self.cfg.control.hold
-            ctl = self.controller(name)
+        if mode is _CLOSED_LOOP:
+            ctl_cfg = self.cfg.control
+            name = ctl_cfg.slow_down if stage is _SLOW_DOWN else ctl_cfg.hold
+            ctl = self.controllers.get(name)
+            if ctl is None:
+                ctl = self.controller(name)
             inp = self.inp
-            inp.y, inp.p1, inp.p2 = m.y, m.p1, m.p2
-            inp.ref_pos, inp.ref_vel, inp.ref_acc, inp.ref_jerk = sp.ref
+            inp.y, inp.p1, inp.p2 = y, m.p1, m.p2
+            inp.ref_pos, inp.ref_vel, inp.ref_acc, inp.ref_jerk = ref
             if changed or ctl is not self.active:
                 ctl.start(inp, self._u, v0=v)
                 self.active = ctl
             u = ctl.step(inp)
         else:
             self.active = None
-            if sp.mode is Mode.OPEN_LOOP:
+            if mode is _OPEN_LOOP:
                 u = sp.speed_rps
         if not math.isfinite(u):  # a NaN or inf from a controller must never reach the drive
-            self.sup.raise_fault(FaultCode.INTERNAL_ERROR, f"pump speed command {u!r} in {seq.stage.name.lower()}", t)
-            level, u = Level.SAFE_STOP, 0.0
+            sup.raise_fault(FaultCode.INTERNAL_ERROR, f"pump speed command {u!r} in {stage.name.lower()}", t)
+            level, u = _SAFE_STOP, 0.0
             seq.abort(t)
+            stage = seq.stage
         # safe override last
-        safe = level is Level.SAFE_STOP or sp.mode is Mode.SAFE
-        sol = (False, False, False, False) if safe else sp.valves.as_tuple()
-        if seq.stage is Stage.STOPPING and sol[3]:  # a stop closes the gravity bypass at once: the balance
+        safe = level is _SAFE_STOP or mode is _SAFE
+        if safe:
+            sol = _SOL_OFF
+        else:
+            valves = sp.valves
+            if valves is not self._valves:  # as_tuple() once per valve pattern, not once per cycle
+                self._valves, self._valves_sol = valves, valves.as_tuple()
+            sol = self._valves_sol
+        if stage is _STOPPING and sol[3]:  # a stop closes the gravity bypass at once: the balance
             sol = (sol[0], sol[1], sol[2], False)  # valve brakes the slide while the pump ramps down
         if sol != cmd.sol:
             self._sol_t = t
@@ -230,19 +260,22 @@ class ControlCore:
             cmd.set_safe()
         else:
             cmd.enable, cmd.quick_stop, cmd.speed_rps, cmd.sol = True, False, u, sol
-        cmd.fault_reset, self._fault_reset_pulse = self._fault_reset_pulse and not cmd.enable, False
-        if not cmd.enable:
+        enable = cmd.enable
+        cmd.fault_reset, self._fault_reset_pulse = self._fault_reset_pulse and not enable, False
+        if not enable:
             self._enable_t = None
-        elif self._enable_t is None:
+        elif enable_t is None:
             self._enable_t = t
-        self._u = cmd.speed_rps
+        self._u = u_sent = cmd.speed_rps
         r = self.row
-        r[0], r[1], r[2], r[3] = t, float(seq.stage), sp.ref[0], sp.ref[1]
-        r[4], r[5], r[6], r[7], r[8] = m.y, (m.y - sp.ref[0]) if sp.mode is Mode.CLOSED_LOOP else 0.0, v, m.p1, m.p2
-        r[9], r[10], r[11] = cmd.speed_rps, m.drive_speed_rps, float(sp.mode)
-        tel = self.active.telemetry() if self.active is not None else None
-        for i, (ka, kb) in enumerate(_CTL_KEYS, 12):
-            r[i] = tel.get(ka, tel.get(kb, 0.0)) if tel is not None else 0.0
+        r[0], r[1], r[2], r[3] = t, float(stage), ref[0], ref[1]
+        r[4], r[5], r[6], r[7], r[8] = y, (y - ref[0]) if mode is _CLOSED_LOOP else 0.0, v, m.p1, m.p2
+        r[9], r[10], r[11] = u_sent, m.drive_speed_rps, float(mode)
+        active = self.active
+        if active is not None:
+            active.fill_telemetry(r, _CTL_START)
+        else:
+            r[_CTL_START:] = _CTL_ZEROS
         return cmd
 
     # -- operator requests: jog and parameter changes (issue 7) ------------------------------------

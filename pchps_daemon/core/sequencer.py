@@ -53,6 +53,13 @@ class JogRequest:
 JOG_DOWN_VALVES = Valves(sol1=True)  # pump -> cap
 JOG_UP_VALVES = Valves(sol2=True)  # pump -> rod, cap -> tank through valve 10
 
+# Hot-path constants: in CPython 3.11 reading an enum member through its class (``Stage.IDLE``) costs about
+# 70 ns, a module global about 5 ns; ``step`` and ``_fill`` compare up to a dozen of them every cycle.
+_IDLE, _FAST_DOWN, _TRANSFER, _SLOW_DOWN = Stage.IDLE, Stage.FAST_DOWN, Stage.TRANSFER, Stage.SLOW_DOWN
+_HOLD, _DECOMPRESS, _FAST_UP = Stage.HOLD, Stage.DECOMPRESS, Stage.FAST_UP
+_JOG, _STOPPING = Stage.JOG, Stage.STOPPING
+_SAFE, _OPEN_LOOP, _CLOSED_LOOP = Mode.SAFE, Mode.OPEN_LOOP, Mode.CLOSED_LOOP
+
 
 TRANSITIONS: frozenset[tuple[Stage, Stage]] = frozenset({
     (Stage.IDLE, Stage.FAST_DOWN),
@@ -213,29 +220,28 @@ class Sequencer:
     def step(self, t: float, y: float, v: float, p1: float, sp: Setpoint, period_s: float) -> bool:
         """Advance one cycle and fill ``sp``; returns True when the stage changed this cycle."""
         c = self.cfg
-        before = self.stage
-        st = self.stage
+        before = st = self.stage
         elapsed = t - self.stage_t0
-        if st is Stage.FAST_DOWN and y >= c.slow_down_start_m - c.brake_distance_m:
+        if st is _FAST_DOWN and y >= c.slow_down_start_m - c.brake_distance_m:
             self._enter(Stage.TRANSFER, t)
-        elif st is Stage.TRANSFER and ((y >= c.slow_down_start_m - c.transfer_tolerance_m
-                                       and abs(v) < c.transfer_settled_speed_m_s and elapsed > 0.05)
-                                       or y >= c.slow_down_start_m):
+        elif st is _TRANSFER and ((y >= c.slow_down_start_m - c.transfer_tolerance_m
+                                   and abs(v) < c.transfer_settled_speed_m_s and elapsed > 0.05)
+                                  or y >= c.slow_down_start_m):
             limits, _ = profile_for(c, self.condition)
             self.profile = SCurve.plan(y, self.target_m - y, limits)
             self._enter(Stage.SLOW_DOWN, t)
-        elif st is Stage.SLOW_DOWN and self.profile is not None and elapsed >= self.profile.duration:
+        elif st is _SLOW_DOWN and self.profile is not None and elapsed >= self.profile.duration:
             self._enter(Stage.HOLD, t)
-        elif st is Stage.HOLD and elapsed >= c.hold_time_s:
+        elif st is _HOLD and elapsed >= c.hold_time_s:
             self._enter(Stage.DECOMPRESS, t)
-        elif st is Stage.DECOMPRESS and p1 < c.decompress_pressure_pa and elapsed > 0.05:
+        elif st is _DECOMPRESS and p1 < c.decompress_pressure_pa and elapsed > 0.05:
             self._enter(Stage.FAST_UP, t)
-        elif st is Stage.FAST_UP and y <= c.top_m:
+        elif st is _FAST_UP and y <= c.top_m:
             self.cycles_done += 1
             self._enter(Stage.IDLE, t)
-        elif st is Stage.STOPPING and elapsed >= self._stop_time():
+        elif st is _STOPPING and elapsed >= self._stop_time():
             self._enter(Stage.IDLE, t)
-        elif st is Stage.JOG:
+        elif st is _JOG:
             self._jog_step(t, y, period_s)
         self._fill(t, y, sp)
         return self.stage is not before
@@ -247,40 +253,46 @@ class Sequencer:
         return t - self.stage_t0
 
     def _fill(self, t: float, y: float, sp: Setpoint) -> None:
+        # every cycle: enum members are module globals (see _IDLE), min/max are conditional expressions
         c, st = self.cfg, self.stage
         sp.valves = STAGE_VALVES.get(st, VALVES_OFF)
         sp.target_m = self.target_m
-        if st is Stage.IDLE:
-            sp.mode, sp.speed_rps = Mode.SAFE, 0.0
-        elif st is Stage.FAST_DOWN:
-            sp.mode, sp.speed_rps = Mode.OPEN_LOOP, c.fast_down_speed_rps
-        elif st is Stage.TRANSFER:
+        if st is _IDLE:
+            sp.mode, sp.speed_rps = _SAFE, 0.0
+        elif st is _FAST_DOWN:
+            sp.mode, sp.speed_rps = _OPEN_LOOP, c.fast_down_speed_rps
+        elif st is _TRANSFER:
             # creep onto the changeover point: speed proportional to the distance still to go, so the
             # S-curve starts from (near) rest where Table 1 assumes it does
             togo = c.slow_down_start_m - y
-            sp.mode = Mode.OPEN_LOOP
-            sp.speed_rps = min(c.transfer_speed_rps, c.transfer_gain_rps_m * togo) if togo > 0.0 else 0.0
-        elif st in (Stage.SLOW_DOWN, Stage.HOLD):
-            sp.mode = Mode.CLOSED_LOOP
+            sp.mode = _OPEN_LOOP
+            if togo > 0.0:
+                creep = c.transfer_gain_rps_m * togo  # min(transfer_speed_rps, creep)
+                sp.speed_rps = creep if creep < c.transfer_speed_rps else c.transfer_speed_rps
+            else:
+                sp.speed_rps = 0.0
+        elif st is _SLOW_DOWN or st is _HOLD:
+            sp.mode = _CLOSED_LOOP
             assert self.profile is not None
-            self.profile.sample_into(t - self.stage_t0 if st is Stage.SLOW_DOWN else self.profile.duration,
-                                     sp.ref)
-        elif st is Stage.DECOMPRESS:
-            sp.mode, sp.speed_rps = Mode.OPEN_LOOP, 0.0
-        elif st is Stage.FAST_UP:
+            self.profile.sample_into(t - self.stage_t0 if st is _SLOW_DOWN else self.profile.duration, sp.ref)
+        elif st is _DECOMPRESS:
+            sp.mode, sp.speed_rps = _OPEN_LOOP, 0.0
+        elif st is _FAST_UP:
             # slow down linearly in the last zone before the top so the slide parks without a bang
-            frac = min(1.0, max(0.0, (y - c.top_m) / c.fast_up_slow_zone_m))
-            sp.mode = Mode.OPEN_LOOP
+            frac = (y - c.top_m) / c.fast_up_slow_zone_m  # clipped to [0, 1]: min(1.0, max(0.0, frac))
+            frac = frac if frac > 0.0 else 0.0
+            frac = frac if frac < 1.0 else 1.0
+            sp.mode = _OPEN_LOOP
             sp.speed_rps = c.fast_up_min_speed_rps + frac * (c.fast_up_speed_rps - c.fast_up_min_speed_rps)
-        elif st is Stage.JOG:
-            sp.mode = Mode.OPEN_LOOP
+        elif st is _JOG:
+            sp.mode = _OPEN_LOOP
             sp.valves = self._jog_valves()
             sp.speed_rps = self._jog_rps()
-        elif st is Stage.STOPPING:
+        elif st is _STOPPING:
             elapsed = t - self.stage_t0
             ramp = max(0.0, abs(self._stop_speed) - 200.0 * elapsed)
-            sp.mode = Mode.OPEN_LOOP
+            sp.mode = _OPEN_LOOP
             sp.speed_rps = ramp if self._stop_speed >= 0 else -ramp
             sp.valves = VALVES_OFF if ramp == 0.0 else self._stop_valves
         else:
-            sp.mode, sp.speed_rps = Mode.SAFE, 0.0
+            sp.mode, sp.speed_rps = _SAFE, 0.0

@@ -61,6 +61,12 @@ _OPEN_LOOP_STAGES = (Stage.FAST_DOWN, Stage.TRANSFER, Stage.FAST_UP, Stage.STOPP
 _PUMP_ZERO = frozenset({FaultCode.PRESSURE_WORK_LIMIT})
 """Controlled-stop faults whose stop does not ramp: the pump speed goes to zero at once."""
 
+# Hot-path constants: in CPython 3.11 reading an enum member through its class (``Stage.IDLE``) costs about
+# 70 ns, a module global about 5 ns; ``check`` compares a dozen of them every cycle.
+_IDLE, _FAST_DOWN, _TRANSFER = Stage.IDLE, Stage.FAST_DOWN, Stage.TRANSFER
+_HOLD, _DECOMPRESS, _FAST_UP = Stage.HOLD, Stage.DECOMPRESS, Stage.FAST_UP
+_DRIVE_ENABLED, _DRIVE_FAULT = DriveState.ENABLED, DriveState.FAULT
+
 
 @dataclass(slots=True)
 class CycleContext:
@@ -225,14 +231,17 @@ class Supervisor:
         if m.age["position"] != 0:
             return
         tr, lim = self._tr, self.lim
+        y = m.y
         if tr.y_good is None:
-            tr.y_good, tr.t_good = m.y, t
+            tr.y_good, tr.t_good = y, t
             return
-        dt = max(t - tr.t_good, self.period_s)
+        dt = t - tr.t_good
+        if self.period_s > dt:  # dt = max(t - t_good, period_s) without the builtin call (same result)
+            dt = self.period_s
         allowed = lim.overspeed_m_s * dt + lim.position_jump_margin_m
-        jump = m.y - tr.y_good
+        jump = y - tr.y_good
         if abs(jump) <= allowed:
-            tr.y_good, tr.t_good = m.y, t
+            tr.y_good, tr.t_good = y, t
             return
         self.spikes_filtered += 1
         tr.spikes.append(t)
@@ -247,70 +256,77 @@ class Supervisor:
     # -- the per-cycle check ----------------------------------------------------------------------
     def check(self, t: float, m: Measurements, c: CycleContext) -> None:
         """One cycle of monitors (see the module table)."""
+        # 1 kHz path: values read more than once are held in locals, enum members are module globals (see
+        # _IDLE), min/max of two floats are conditional expressions (same result, no builtin call), and a
+        # window monitor whose condition is false clears its _Since directly
         lim, tr = self.lim, self._tr
-        self._v = c.v_est
-        fresh = {src: m.fresh(src, lim.stale_cycles) for src in _SOURCE_FAULT}
-        for src, code in _SOURCE_FAULT.items():
-            if not fresh[src]:
-                self.raise_fault(code, f"no valid {src} frame for {m.age[src]} cycles (limit {lim.stale_cycles})", t)
+        self._v = v_est = c.v_est
+        age, stale = m.age, lim.stale_cycles
+        fresh_pos = age["position"] <= stale  # Measurements.fresh, without a call per source
+        fresh_p1 = age["p1"] <= stale
+        fresh_p2 = age["p2"] <= stale
+        fresh_drive = age["drive"] <= stale
+        fresh_valves = age["valves"] <= stale
+        if not (fresh_pos and fresh_p1 and fresh_p2 and fresh_drive and fresh_valves):
+            for src, code in _SOURCE_FAULT.items():
+                if age[src] > stale:
+                    self.raise_fault(code, f"no valid {src} frame for {age[src]} cycles (limit {stale})", t)
         # -- bus and frames
         if m.bus_error:
             self.raise_fault(FaultCode.BUS_ERROR, f"CAN bus: {m.bus_error}", t)
         if m.bus_error_passive:
             self.raise_fault(FaultCode.BUS_ERROR_PASSIVE, "CAN controller error-passive (many bus errors)", t)
-        if tr.fe_t0 is None:
-            tr.fe_t0, tr.fe_n0 = t, m.frames_rejected
-        elif m.frames_rejected - tr.fe_n0 > lim.frame_error_limit:
-            self.raise_fault(FaultCode.FRAME_ERRORS, f"{m.frames_rejected - tr.fe_n0} frames rejected within "
-                                                     f"{t - tr.fe_t0:.3f} s (limit {lim.frame_error_limit} per "
+        rejected = m.frames_rejected
+        fe_t0 = tr.fe_t0
+        if fe_t0 is None:
+            fe_t0 = tr.fe_t0 = t
+            tr.fe_n0 = rejected
+        elif rejected - tr.fe_n0 > lim.frame_error_limit:
+            self.raise_fault(FaultCode.FRAME_ERRORS, f"{rejected - tr.fe_n0} frames rejected within "
+                                                     f"{t - fe_t0:.3f} s (limit {lim.frame_error_limit} per "
                                                      f"{lim.frame_error_window_s:g} s)", t)
-        if tr.fe_t0 is not None and t - tr.fe_t0 >= lim.frame_error_window_s:
-            tr.fe_t0, tr.fe_n0 = t, m.frames_rejected
+        if t - fe_t0 >= lim.frame_error_window_s:
+            tr.fe_t0, tr.fe_n0 = t, rejected
         # -- drive and I/O
-        if fresh["valves"]:
+        if fresh_valves:
             if not m.estop_ok:
                 self.raise_fault(FaultCode.ESTOP, "e-stop / safety chain input open", t)
             if m.io_error:
                 self.raise_fault(FaultCode.VALVE_IO_ERROR, "valve module reports an I/O error", t)
-        if fresh["drive"]:
-            if m.drive_state is DriveState.FAULT:
+        if fresh_drive:
+            if m.drive_state is _DRIVE_FAULT:
                 self.raise_fault(FaultCode.DRIVE_FAULT, f"servo drive fault code {m.drive_fault_code}", t)
             elif c.drive_expected and c.enable_age_s > lim.drive_enable_timeout_s \
-                    and m.drive_state is not DriveState.ENABLED:
+                    and m.drive_state is not _DRIVE_ENABLED:
                 self.raise_fault(FaultCode.DRIVE_NOT_ENABLED, f"drive in state {m.drive_state.name.lower()} "
                                                               f"while enable was sent for {c.enable_age_s:.3f} s "
                                                               f"(limit {lim.drive_enable_timeout_s:g} s)", t)
             self._drive_following(t, m, c)
         # -- sensors
-        if fresh["position"]:
+        sol = c.sol_cmd
+        # the pump delivers into one chamber (1DT xor 2DT) at speed: min(|u_cmd|, |n|) >= frozen_min_speed_rps
+        if sol[0] != sol[1]:
+            u_abs, n_abs = abs(c.u_cmd), abs(m.drive_speed_rps)
+            delivering = (n_abs if n_abs < u_abs else u_abs) >= lim.frozen_min_speed_rps
+        else:
+            delivering = False
+        if fresh_pos:
             if m.position_error:
                 self.raise_fault(FaultCode.POSITION_SENSOR_ERROR, "position transducer error flag set", t)
             if m.position_out_of_range:
                 self.raise_fault(FaultCode.POSITION_OUT_OF_RANGE,
                                  f"position transducer out of range (y = {m.y * 1e3:.3f} mm)", t)
-            self._frozen(t, m, c)
-        s1, s2 = c.sol_cmd[0], c.sol_cmd[1]
-        delivering = (s1 != s2) and min(abs(c.u_cmd), abs(m.drive_speed_rps)) >= lim.frozen_min_speed_rps
-        for i, (name, p, flag) in enumerate((("p1", m.p1, m.p1_error), ("p2", m.p2, m.p2_error))):
-            if not fresh[name]:
-                continue
-            if flag:
-                self.raise_fault(FaultCode.PRESSURE_SENSOR_ERROR, f"{name} transducer error flag set", t)
-            if p < lim.pressure_min_valid_pa:
-                self.raise_fault(FaultCode.PRESSURE_SENSOR_ERROR, f"{name} reads {p / 1e6:.3f} MPa, below "
-                                                                  f"{lim.pressure_min_valid_pa / 1e6:.3f} MPa "
-                                                                  "(open wire)", t)
-            if m.age[name] == 0:  # stuck: only the chamber the pump feeds must change while it delivers
-                if p != tr.p_last[i] or not delivering or not c.sol_cmd[i]:
-                    tr.p_last[i], tr.p_since[i] = p, t
-                elif t - tr.p_since[i] >= lim.pressure_stuck_window_s:
-                    self.raise_fault(FaultCode.PRESSURE_STUCK, f"{name} stuck at {p / 1e6:.3f} MPa for "
-                                                               f"{t - tr.p_since[i]:.3f} s while the pump delivers", t)
-        if fresh["drive"] and fresh["p1"] and fresh["p2"]:
+            self._frozen(t, m, delivering)
+        p1, p2 = m.p1, m.p2
+        if fresh_p1:
+            self._pressure(t, 0, "p1", p1, m.p1_error, age["p1"], delivering and sol[0])
+        if fresh_p2:
+            self._pressure(t, 1, "p2", p2, m.p2_error, age["p2"], delivering and sol[1])
+        if fresh_drive and fresh_p1 and fresh_p2:
             self._torque(t, m, c)
         # -- hydraulics
-        pmax = max(m.p1, m.p2)
-        moving = c.stage is not Stage.IDLE
+        pmax = p2 if p2 > p1 else p1  # max(p1, p2)
+        moving = c.stage is not _IDLE
         if pmax >= lim.pressure_trip_pa:
             self.raise_fault(FaultCode.PRESSURE_TRIP, f"pressure {pmax / 1e6:.2f} MPa >= trip limit "
                                                       f"{lim.pressure_trip_pa / 1e6:.2f} MPa", t)
@@ -318,36 +334,40 @@ class Supervisor:
             self.raise_fault(FaultCode.PRESSURE_WORK_LIMIT, f"pressure {pmax / 1e6:.2f} MPa >= working "
                                                             f"limit {lim.pressure_work_limit_pa / 1e6:.2f} MPa", t)
         # -- motion
-        if abs(c.v_est) > lim.overspeed_m_s:
-            self.raise_fault(FaultCode.OVERSPEED, f"slide speed {c.v_est * 1e3:.1f} mm/s > limit "
+        if abs(v_est) > lim.overspeed_m_s:
+            self.raise_fault(FaultCode.OVERSPEED, f"slide speed {v_est * 1e3:.1f} mm/s > limit "
                                                   f"{lim.overspeed_m_s * 1e3:.1f} mm/s", t)
-        if fresh["position"]:
-            self._soft_limits(t, m, c)
+        if fresh_pos:
+            if not lim.soft_min_m <= m.y <= lim.soft_max_m:  # inside the limits: no direction to check
+                self._soft_limits(t, m, c)
             self._drift(t, m, c)
-        if c.ref_pos is not None:
+        ref_pos = c.ref_pos
+        if ref_pos is not None:
             allowed = lim.following_error_min_m + lim.following_error_per_speed_s * abs(c.ref_vel)
-            err = m.y - c.ref_pos
-            if tr.ferr.hold(abs(err) > allowed, t, lim.following_error_window_s):
-                self.raise_fault(FaultCode.FOLLOWING_ERROR, f"following error {err * 1e3:+.3f} mm beyond "
-                                                            f"{allowed * 1e3:.3f} mm for "
-                                                            f"{lim.following_error_window_s:g} s", t)
+            err = m.y - ref_pos
+            if abs(err) > allowed:
+                if tr.ferr.hold(True, t, lim.following_error_window_s):
+                    self.raise_fault(FaultCode.FOLLOWING_ERROR, f"following error {err * 1e3:+.3f} mm beyond "
+                                                                f"{allowed * 1e3:.3f} mm for "
+                                                                f"{lim.following_error_window_s:g} s", t)
+            else:
+                tr.ferr.t = None  # ferr.hold(False, ...)
         else:
             tr.ferr.t = None
         self._stages(t, m, c)
         # valve spool feedback must follow the command within its switching time
-        if fresh["valves"] and c.sol_cmd_age_s > lim.spool_mismatch_s:
+        if fresh_valves and c.sol_cmd_age_s > lim.spool_mismatch_s and m.spool != sol:  # equal: nothing to find
             for i in range(4):
-                if m.spool[i] != c.sol_cmd[i]:
+                if m.spool[i] != sol[i]:
                     self.raise_fault(FaultCode.SPOOL_MISMATCH, f"{i + 1}DT spool feedback {int(m.spool[i])} "
-                                                               f"contradicts command {int(c.sol_cmd[i])} for "
+                                                               f"contradicts command {int(sol[i])} for "
                                                                f"{c.sol_cmd_age_s:.3f} s", t)
                     break
 
     # -- monitors ---------------------------------------------------------------------------------
-    def _frozen(self, t: float, m: Measurements, c: CycleContext) -> None:
+    def _frozen(self, t: float, m: Measurements, driven: bool) -> None:
+        """``driven``: the pump delivers into one chamber at speed (computed once in ``check``)."""
         lim, tr = self.lim, self._tr
-        driven = (c.sol_cmd[0] != c.sol_cmd[1]) and \
-            min(abs(c.u_cmd), abs(m.drive_speed_rps)) >= lim.frozen_min_speed_rps
         if not driven or tr.fz_y is None or abs(m.y - tr.fz_y) > lim.frozen_band_m:
             tr.fz_y, tr.fz_t = m.y, t
         elif t - tr.fz_t >= lim.frozen_window_s:
@@ -355,19 +375,43 @@ class Supervisor:
                                                         f"of {tr.fz_y * 1e3:.3f} mm for {t - tr.fz_t:.3f} s while "
                                                         f"the pump turned at {m.drive_speed_rps:.1f} rev/s", t)
 
+    def _pressure(self, t: float, i: int, name: str, p: float, flag: bool, age: int, fed: bool) -> None:
+        """One fresh pressure transducer ``i`` (0 = p1, 1 = p2); ``fed``: the pump delivers into its chamber."""
+        lim, tr = self.lim, self._tr
+        if flag:
+            self.raise_fault(FaultCode.PRESSURE_SENSOR_ERROR, f"{name} transducer error flag set", t)
+        if p < lim.pressure_min_valid_pa:
+            self.raise_fault(FaultCode.PRESSURE_SENSOR_ERROR, f"{name} reads {p / 1e6:.3f} MPa, below "
+                                                              f"{lim.pressure_min_valid_pa / 1e6:.3f} MPa "
+                                                              "(open wire)", t)
+        if age == 0:  # stuck: only the chamber the pump feeds must change while it delivers
+            if p != tr.p_last[i] or not fed:
+                tr.p_last[i], tr.p_since[i] = p, t
+            elif t - tr.p_since[i] >= lim.pressure_stuck_window_s:
+                self.raise_fault(FaultCode.PRESSURE_STUCK, f"{name} stuck at {p / 1e6:.3f} MPa for "
+                                                           f"{t - tr.p_since[i]:.3f} s while the pump delivers", t)
+
     def _drive_following(self, t: float, m: Measurements, c: CycleContext) -> None:
         """The drive must do what it is told: follow the speed command when enabled, and disable when told."""
         lim, tr = self.lim, self._tr
-        enabled = m.drive_state is DriveState.ENABLED
-        if tr.drive_off.hold(enabled and not c.drive_expected, t, lim.drive_enable_timeout_s):
-            self.raise_fault(FaultCode.DRIVE_NOT_FOLLOWING, f"drive still enabled at {m.drive_speed_rps:.1f} rev/s "
-                                                            f"{lim.drive_enable_timeout_s:g} s after disable", t)
+        enabled = m.drive_state is _DRIVE_ENABLED
+        if enabled and not c.drive_expected:
+            if tr.drive_off.hold(True, t, lim.drive_enable_timeout_s):
+                self.raise_fault(FaultCode.DRIVE_NOT_FOLLOWING, f"drive still enabled at {m.drive_speed_rps:.1f} "
+                                                                f"rev/s {lim.drive_enable_timeout_s:g} s after "
+                                                                "disable", t)
+        else:
+            tr.drive_off.t = None  # drive_off.hold(False, ...)
         dev = m.drive_speed_rps - c.u_cmd
-        follow = enabled and c.drive_expected and c.enable_age_s > lim.drive_enable_timeout_s
-        if tr.drive_speed.hold(follow and abs(dev) > lim.drive_speed_tolerance_rps, t, lim.drive_speed_window_s):
-            self.raise_fault(FaultCode.DRIVE_NOT_FOLLOWING, f"drive speed {m.drive_speed_rps:.1f} rev/s, command "
-                                                            f"{c.u_cmd:.1f} rev/s for {lim.drive_speed_window_s:g} s "
-                                                            f"(tolerance {lim.drive_speed_tolerance_rps:g})", t)
+        if enabled and c.drive_expected and c.enable_age_s > lim.drive_enable_timeout_s \
+                and abs(dev) > lim.drive_speed_tolerance_rps:
+            if tr.drive_speed.hold(True, t, lim.drive_speed_window_s):
+                self.raise_fault(FaultCode.DRIVE_NOT_FOLLOWING, f"drive speed {m.drive_speed_rps:.1f} rev/s, "
+                                                                f"command {c.u_cmd:.1f} rev/s for "
+                                                                f"{lim.drive_speed_window_s:g} s (tolerance "
+                                                                f"{lim.drive_speed_tolerance_rps:g})", t)
+        else:
+            tr.drive_speed.t = None  # drive_speed.hold(False, ...)
 
     def _torque(self, t: float, m: Measurements, c: CycleContext) -> None:
         """The drive's torque must match the pressure at the pump outlet: T = D p / (2 pi eta)."""
@@ -376,13 +420,14 @@ class Supervisor:
         n = m.drive_speed_rps
         steady = (s1 != s2) and abs(n) >= lim.torque_check_min_speed_rps \
             and abs(n - c.u_cmd) <= lim.torque_check_max_accel_rps
-        expected = residual = tol = 0.0
-        if steady:
-            p = m.p1 if s1 else m.p2
-            expected = self.model.pump_displacement * p / (2.0 * math.pi * lim.pump_efficiency)
-            tol = lim.torque_tolerance_nm + lim.torque_tolerance_rel * abs(expected)
-            residual = m.drive_torque_nm - expected
-        if self._tr.torque.hold(steady and abs(residual) > tol, t, lim.torque_window_s):
+        if not steady:  # nothing to compare: the window starts again (torque.hold(False, ...))
+            self._tr.torque.t = None
+            return
+        p = m.p1 if s1 else m.p2
+        expected = self.model.pump_displacement * p / (2.0 * math.pi * lim.pump_efficiency)
+        tol = lim.torque_tolerance_nm + lim.torque_tolerance_rel * abs(expected)
+        residual = m.drive_torque_nm - expected
+        if self._tr.torque.hold(abs(residual) > tol, t, lim.torque_window_s):
             side = "p1" if s1 else "p2"
             self.raise_fault(FaultCode.PRESSURE_IMPLAUSIBLE, f"drive torque {m.drive_torque_nm:.1f} N m but "
                                                              f"{side} = {(m.p1 if s1 else m.p2) / 1e6:.2f} MPa "
@@ -391,24 +436,25 @@ class Supervisor:
     def _soft_limits(self, t: float, m: Measurements, c: CycleContext) -> None:
         """Outside the soft limits only motion back into range is allowed."""
         lim = self.lim
+        y = m.y
         s1, s2, _, s4 = c.sol_cmd
         down = bool((s1 and not s2 and c.u_cmd > 0.0) or s4)
         up = bool(s2 and not s1 and c.u_cmd > 0.0)
-        if m.y > lim.soft_max_m and down:
-            self.raise_fault(FaultCode.SOFT_LIMIT, f"position {m.y * 1e3:.3f} mm below the soft limit "
+        if y > lim.soft_max_m and down:
+            self.raise_fault(FaultCode.SOFT_LIMIT, f"position {y * 1e3:.3f} mm below the soft limit "
                                                    f"{lim.soft_max_m * 1e3:.1f} mm and moving down", t)
-        elif m.y < lim.soft_min_m and up:
-            self.raise_fault(FaultCode.SOFT_LIMIT, f"position {m.y * 1e3:.3f} mm above the soft limit "
+        elif y < lim.soft_min_m and up:
+            self.raise_fault(FaultCode.SOFT_LIMIT, f"position {y * 1e3:.3f} mm above the soft limit "
                                                    f"{lim.soft_min_m * 1e3:.1f} mm and moving up", t)
 
     def _drift(self, t: float, m: Measurements, c: CycleContext) -> None:
         """Hold: the slide stays on the target. Idle: it stays where it settled (balance valve)."""
-        lim, tr = self.lim, self._tr
-        if c.stage is Stage.HOLD and c.ref_pos is not None and c.stage_elapsed_s >= lim.hold_drift_settle_s \
+        lim, tr, st = self.lim, self._tr, c.stage
+        if st is _HOLD and c.ref_pos is not None and c.stage_elapsed_s >= lim.hold_drift_settle_s \
                 and abs(m.y - c.ref_pos) > lim.hold_drift_m:
             self.raise_fault(FaultCode.HOLD_DRIFT, f"slide {(m.y - c.ref_pos) * 1e3:+.3f} mm off the hold "
                                                    f"position (limit {lim.hold_drift_m * 1e3:.3f} mm)", t)
-        if c.stage is not Stage.IDLE:
+        if st is not _IDLE:
             tr.idle_since = tr.drift_ref = None
             return
         if tr.idle_since is None:
@@ -425,15 +471,16 @@ class Supervisor:
         if st in _OPEN_LOOP_STAGES and c.stage_elapsed_s > cy.stage_timeout_s:
             self.raise_fault(FaultCode.STAGE_TIMEOUT, f"stage {st.name.lower()} still running after "
                                                       f"{c.stage_elapsed_s:.2f} s (limit {cy.stage_timeout_s:g} s)", t)
-        if st is Stage.DECOMPRESS and c.stage_elapsed_s > cy.decompress_timeout_s:
+        if st is _DECOMPRESS and c.stage_elapsed_s > cy.decompress_timeout_s:
             self.raise_fault(FaultCode.DECOMPRESSION_FAILED, f"cap pressure still {m.p1 / 1e6:.2f} MPa after "
                                                              f"{c.stage_elapsed_s:.2f} s of decompression (needs < "
                                                              f"{cy.decompress_pressure_pa / 1e6:.2f} MPa)", t)
-        p_up = cy.decompress_pressure_pa + lim.fast_up_cap_margin_pa
-        if st is Stage.FAST_UP and m.p1 > p_up:
-            self.raise_fault(FaultCode.DECOMPRESSION_FAILED, f"fast-up with cap pressure {m.p1 / 1e6:.2f} MPa "
-                                                             f"(limit {p_up / 1e6:.2f} MPa)", t)
-        if st in (Stage.FAST_DOWN, Stage.TRANSFER) and m.y > cy.slow_down_start_m + lim.changeover_overrun_m:
+        if st is _FAST_UP:
+            p_up = cy.decompress_pressure_pa + lim.fast_up_cap_margin_pa
+            if m.p1 > p_up:
+                self.raise_fault(FaultCode.DECOMPRESSION_FAILED, f"fast-up with cap pressure {m.p1 / 1e6:.2f} MPa "
+                                                                 f"(limit {p_up / 1e6:.2f} MPa)", t)
+        elif (st is _FAST_DOWN or st is _TRANSFER) and m.y > cy.slow_down_start_m + lim.changeover_overrun_m:
             self.raise_fault(FaultCode.CHANGEOVER_OVERRUN, f"{st.name.lower()} passed the changeover point "
                                                            f"{cy.slow_down_start_m * 1e3:.1f} mm at "
                                                            f"{m.y * 1e3:.3f} mm", t)

@@ -203,6 +203,11 @@ class AIRC(PositionController):
     def _publish_theta(self) -> None:
         self._tel["theta1"], self._tel["theta2"], self._tel["theta3"] = self.th1, self.th2, self.th3
 
+    def fill_telemetry(self, row: list[float], start: int) -> None:
+        t = self._tel  # ROW_KEYS, every one an AIRC key
+        row[start:start + 10] = (t["saturated"], t["u_unsat"], t["ua"], t["us"], t["alpha2s2"], t["v_hat"],
+                                 t["d_hat"], t["theta1"], t["theta2"], t["theta3"])
+
     def reset_adaptation(self) -> None:
         g: AIRCGains = self.gains
         self.th1, self.th2, self.th3 = g.theta1_0, g.theta2_0, g.theta3_0
@@ -217,7 +222,10 @@ class AIRC(PositionController):
         self._started = True
 
     def step(self, inp: ControlInput) -> float:
-        self._check_started()
+        # 1 kHz path: min/max of two floats are written as conditional expressions (same result, including
+        # NaN and signed zeros; a builtin call costs ~90 ns in CPython 3.11)
+        if not self._started:
+            self._check_started()
         g: AIRCGains = self.gains
         md = self.model
         m = md.mass
@@ -243,7 +251,8 @@ class AIRC(PositionController):
             f_hat, df_hat = md.friction(x2)
             f0 = GRAVITY - f_hat / m
         # regressors, volumes from the measured position
-        yc = min(max(y, 0.0), md.stroke)
+        yc = 0.0 if y < 0.0 else y  # min(max(y, 0.0), stroke)
+        yc = md.stroke if md.stroke < yc else yc
         v1 = md.dead_volume_cap + a1 * yc
         v2f = vd if dc else x2
         if g.variant == "S":
@@ -279,11 +288,12 @@ class AIRC(PositionController):
         if self._dz > 0.0:  # pump dead-zone inverse, feed-forward on the reference speed
             ua += self._dz * math.tanh(vd / g.dead_zone_eps)
         kus = k3 / f1 if g.literal_us else k3 / den
+        i_max = g.i_max
         if self._init_pending:  # bumpless entry: choose I_s (the RISE integral) once
             i0 = x3 - a2a - a2s1
             if g.bumpless == "output":
                 i0 += (self._u_start - ua) / kus
-            self._is = min(max(i0, -g.i_max), g.i_max)
+            self._is = min(max(i0, -i_max), i_max)
             self._init_pending = False
         alpha2 = a2a + a2s1 + self._is
         e3 = x3 - alpha2
@@ -296,27 +306,39 @@ class AIRC(PositionController):
             # directional hold-off: after the command was pushed down at the upper limit (or up at the
             # lower), the integral may not move further that way until the limit has been clear this long
             # (range limits only: the slew limit clips for a period or two in ordinary transients)
-            self._hold_hi = self._holdoff_n if u > self.limits.u_max else max(self._hold_hi - 1, 0)
-            self._hold_lo = self._holdoff_lo if u < self.limits.u_min else max(self._hold_lo - 1, 0)
-            block_up = self._hi or self._hold_hi > 0
-            block_down = self._lo or self._hold_lo > 0
+            lim = self.limits
+            hold_hi, hold_lo = self._hold_hi, self._hold_lo  # counted down to 0: max(hold - 1, 0)
+            self._hold_hi = hold_hi = self._holdoff_n if u > lim.u_max else (hold_hi - 1 if hold_hi > 0 else 0)
+            self._hold_lo = hold_lo = self._holdoff_lo if u < lim.u_min else (hold_lo - 1 if hold_lo > 0 else 0)
+            block_up = self._hi or hold_hi > 0
+            block_down = self._lo or hold_lo > 0
+            i_s = self._is
             if not ((block_up and d_i > 0.0) or (block_down and d_i < 0.0)):
-                self._is += d_i
-            self._is = min(max(self._is, -g.i_max), g.i_max)
+                i_s += d_i
+            i_s = -i_max if -i_max > i_s else i_s  # min(max(i_s, -i_max), i_max)
+            self._is = i_max if i_max < i_s else i_s
         r_hat = x3 - a2a  # (E25)
-        if ok and not (self._hi or self._lo):  # (E26), frozen while limited
+        sat = self._hi or self._lo
+        if ok and not sat:  # (E26), frozen while limited
             w = r_hat + e3
             ts = self.ts
             lo, hi, gam, rmax = self._th_lo, self._th_hi, self._gam, self._rate
+            # each: rate clipped to +-rmax, then th = min(max(th + ts rate, lo), hi)
             rate = gam[0] * f1 * ua * w
             rate = rmax[0] if rate > rmax[0] else (-rmax[0] if rate < -rmax[0] else rate)
-            self.th1 = min(max(th1 + ts * rate, lo[0]), hi[0])
+            th = th1 + ts * rate
+            th = lo[0] if lo[0] > th else th
+            self.th1 = hi[0] if hi[0] < th else th
             rate = -gam[1] * f2 * w
             rate = rmax[1] if rate > rmax[1] else (-rmax[1] if rate < -rmax[1] else rate)
-            self.th2 = min(max(th2 + ts * rate, lo[1]), hi[1])
+            th = th2 + ts * rate
+            th = lo[1] if lo[1] > th else th
+            self.th2 = hi[1] if hi[1] < th else th
             rate = -gam[2] * f3 * w
             rate = rmax[2] if rate > rmax[2] else (-rmax[2] if rate < -rmax[2] else rate)
-            self.th3 = min(max(th3 + ts * rate, lo[2]), hi[2])
+            th = th3 + ts * rate
+            th = lo[2] if lo[2] > th else th
+            self.th3 = hi[2] if hi[2] < th else th
         t = self._tel
         t["e1"] = e1
         t["e2"] = e2
@@ -339,7 +361,7 @@ class AIRC(PositionController):
         t["us"] = us
         t["u_unsat"] = u
         t["u"] = u_app
-        t["saturated"] = 1.0 if (self._hi or self._lo) else 0.0
+        t["saturated"] = 1.0 if sat else 0.0
         t["theta1"] = self.th1
         t["theta2"] = self.th2
         t["theta3"] = self.th3

@@ -3,7 +3,8 @@ the saturation / slew layer that all of them apply to their raw command.
 
 Pure: no clock, no I/O. The caller owns one :class:`ControlInput` and mutates it in place every period,
 so the 1 kHz path allocates nothing but the floats it computes. Telemetry is one dict per controller,
-updated in place (``telemetry()`` returns the same object each call).
+updated in place (``telemetry()`` returns the same object each call); ``fill_telemetry`` copies the terms
+the daemon logs straight into its telemetry row.
 """
 
 from __future__ import annotations
@@ -14,6 +15,12 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from pchps_daemon.core.params import param
+
+ROW_KEYS = (("saturated", "saturated"), ("u_unsat", "u_unsat"), ("ua", "ff_term"), ("us", "fb_term"),
+            ("alpha2s2", "i_term"), ("v_hat", "v_meas"), ("d_hat", ""), ("theta1", ""), ("theta2", ""),
+            ("theta3", ""))
+"""Telemetry keys of the core's ``ctl_*`` and theta row columns (cycle.TELEMETRY_FIELDS, from ctl_saturated
+on), in column order: the AIRC key, else the PID key, else 0."""
 
 
 @dataclass(slots=True)
@@ -119,8 +126,12 @@ class PositionController(abc.ABC):
 
     def _limit(self, u: float) -> float:
         """Clip to the slew window around the last output and to [u_min, u_max]; flag which side bit."""
-        lo = max(self.limits.u_min, self._u_last - self._du_max)
-        hi = min(self.limits.u_max, self._u_last + self._du_max)
+        # every cycle: max(u_min, u_last - du) and min(u_max, u_last + du) as conditional expressions
+        lim, u_last, du = self.limits, self._u_last, self._du_max
+        lo = u_last - du
+        lo = lo if lo > lim.u_min else lim.u_min
+        hi = u_last + du
+        hi = hi if hi < lim.u_max else lim.u_max
         if lo > hi:  # last output outside the range (limits just tightened): go to the range
             lo = hi = min(max(self._u_last, self.limits.u_min), self.limits.u_max)
         ua = hi if u > hi else (lo if u < lo else u)
@@ -156,6 +167,15 @@ class PositionController(abc.ABC):
     def telemetry(self) -> dict[str, float]:
         """Terms of the law, estimates, saturation flag; the same dict object every call."""
         return self._tel
+
+    def fill_telemetry(self, row: list[float], start: int) -> None:
+        """Write the :data:`ROW_KEYS` columns into ``row[start:start + 10]`` (the daemon's telemetry row).
+
+        Generic form through ``telemetry()``; the controllers override it with direct reads of their own keys
+        (it runs every cycle)."""
+        tel = self.telemetry()
+        for i, (ka, kb) in enumerate(ROW_KEYS, start):
+            row[i] = tel.get(ka, tel.get(kb, 0.0))
 
     def reset_adaptation(self) -> None:  # noqa: B027 - deliberately a no-op for non-adaptive laws
         """Return adapted estimates to their initial values (no-op for fixed-gain laws)."""

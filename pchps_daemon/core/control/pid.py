@@ -110,6 +110,11 @@ class PID(PositionController):
     def _feedforward(self, inp: ControlInput) -> float:
         return 0.0
 
+    def fill_telemetry(self, row: list[float], start: int) -> None:
+        t = self._tel  # ROW_KEYS: the PID keys; no ESO disturbance, no theta
+        row[start:start + 10] = (t["saturated"], t["u_unsat"], t["ff_term"], t["fb_term"], t["i_term"],
+                                 t["v_meas"], 0.0, 0.0, 0.0, 0.0)
+
     def start(self, inp: ControlInput, u_prev: float, *, v0: float = 0.0) -> None:
         self._y_prev = inp.y - v0 * self.ts
         if self._eso is not None:
@@ -121,7 +126,8 @@ class PID(PositionController):
         self._started = True
 
     def step(self, inp: ControlInput) -> float:
-        self._check_started()
+        if not self._started:
+            self._check_started()
         y = inp.y
         if not math.isfinite(y + inp.ref_pos + inp.ref_vel):
             return self._hold_on_bad_input()
@@ -143,7 +149,9 @@ class PID(PositionController):
         ua = self._limit(u)
         di = self._ki * e * self.ts
         if math.isfinite(di) and not ((self._hi and di > 0.0) or (self._lo and di < 0.0)):
-            self._i = min(max(self._i + di, -self._ilim), self._ilim)
+            i, ilim = self._i + di, self._ilim  # min(max(i, -ilim), ilim) without the builtin calls (every cycle)
+            i = -ilim if -ilim > i else i
+            self._i = ilim if ilim < i else i
         t = self._tel
         t["e"] = e
         t["v_meas"] = v
