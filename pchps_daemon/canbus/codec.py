@@ -493,6 +493,10 @@ class Codec:
         """A new encoder for frame ``name`` (counter starts at 0)."""
         return FrameEncoder(self._layout(name))
 
+    def decoder(self, name: str) -> Callable[[bytes | bytearray], dict[str, float | int]]:
+        """The checked decoder of frame ``name`` alone (what :meth:`decode` runs after the ID lookup)."""
+        return self._layout(name).unpack
+
     def decode(self, arbitration_id: int, data: bytes | bytearray) -> tuple[str, dict[str, float | int]]:
         """Check and decode a received frame -> (frame name, physical values + "Counter")."""
         layout = self._by_id.get(arbitration_id)

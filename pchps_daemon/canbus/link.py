@@ -1,22 +1,29 @@
 """The daemon's side of the bus: drain frames into Measurements, send commands and status.
 
-Everything the control loop touches per cycle: ``poll()`` drains the socket without blocking
-(``recv(timeout=0)``), checks each frame (codec: length, CRC, range; here: alive counter) and keeps
-only valid values; ``tick(now)`` ages every source in units of *its own* frame cycle; ``send_*``
-encode and write. No exception from a bad frame or a broken bus reaches the loop: frames are
-dropped and counted, bus errors become ``Measurements.bus_error`` (a fault, hence the safe state).
+Everything the control loop touches per cycle: ``poll()`` drains the socket without blocking, checks
+each frame (codec: length, CRC, range; here: alive counter) and keeps only valid values; ``tick(now)``
+ages every source in units of *its own* frame cycle; ``send_*`` encode and write. No exception from a
+bad frame or a broken bus reaches the loop: frames are dropped and counted, bus errors become
+``Measurements.bus_error`` (a fault, hence the safe state).
+
+Per-frame cost matters here (several frames per 1 ms cycle, in CPython, caches cold after the loop's
+sleep): frames come as plain tuples through :mod:`.rawio`, not as ``can.Message`` objects, and each
+feedback identifier maps straight to its own handler, so a valid frame costs one dict lookup, one
+generated decode and a few attribute stores.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 
 import can
 
 from ..core.feedback import Command, Measurements
 from ..core.model import DriveState
 from .codec import Codec, FrameError
+from .rawio import CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_RTR_FLAG, frame_io
 
 # frame name -> source name in Measurements.age
 FEEDBACK_SOURCES = {
@@ -35,28 +42,52 @@ _CAN_ERR_BUSOFF = 0x040
 _CAN_ERR_RESTARTED = 0x100
 _CAN_ERR_CRTL_PASSIVE = 0x10 | 0x20  # RX / TX error-passive
 _CAN_ERR_CRTL_ACTIVE = 0x40  # back to error-active
+_DRIVE_STATES = {int(s): s for s in DriveState}
+
+
+class _Source:
+    """Receive bookkeeping of one feedback frame: its decoder, period, last arrival and alive counter."""
+
+    __slots__ = ("counter", "frame", "is_position", "last_rx", "name", "period_s", "unpack")
+
+    def __init__(self, frame: str, codec: Codec) -> None:
+        self.frame = frame
+        self.name = FEEDBACK_SOURCES[frame]
+        self.is_position = self.name == "position"
+        self.period_s = codec.cycle_ms[frame] / 1e3
+        self.unpack = codec.decoder(frame)
+        self.last_rx: float | None = None
+        self.counter: int | None = None
 
 
 class DaemonLink:
     def __init__(self, bus: can.BusABC, codec: Codec, meas: Measurements) -> None:
         self.bus = bus
+        self.io = frame_io(bus)
         self.codec = codec
         self.m = meas
-        self._names = {codec.frame_ids[n]: n for n in FEEDBACK_SOURCES}
-        self._period_s = {FEEDBACK_SOURCES[n]: codec.cycle_ms[n] / 1e3 for n in FEEDBACK_SOURCES}
-        self._last_rx: dict[str, float | None] = dict.fromkeys(self._period_s)
-        self._last_counter: dict[str, int | None] = dict.fromkeys(self._period_s)
+        self._src = {n: _Source(n, codec) for n in FEEDBACK_SOURCES}
+        on = {"position": self._on_position, "p1": self._on_p1, "p2": self._on_p2, "drive": self._on_drive,
+              "valves": self._on_valves}
+        self._handlers: dict[int, tuple[_Source, Callable[[dict[str, float | int]], bool]]] = {
+            codec.frame_ids[n]: (s, on[s.name]) for n, s in self._src.items()}
         self.rejected: dict[str, int] = {}
         self.last_reject = ""
         self.received = 0
-        self.position_rx_ns = 0  # monotonic arrival of the newest position frame (latency figure)
-        self.position_stamp = 0.0  # its bus timestamp (time.time() base, as python-can gives it)
+        self.position_rx_ns = 0  # monotonic drain time of the newest position frame; the loop clears it
+        self.position_stamp = 0.0  # its host receive time (wall clock, as python-can stamps frames; 0: none)
+        self.position_arrival_ns = 0  # that stamp on the monotonic clock (0: no usable stamp)
         self._servo = codec.encoder("ServoCommand")
         self._valve = codec.encoder("ValveCommand")
         self._status = codec.encoder("DaemonStatus")
-        self._msg_servo = can.Message(arbitration_id=codec.frame_ids["ServoCommand"], is_extended_id=False)
-        self._msg_valve = can.Message(arbitration_id=codec.frame_ids["ValveCommand"], is_extended_id=False)
-        self._msg_status = can.Message(arbitration_id=codec.frame_ids["DaemonStatus"], is_extended_id=False)
+        self._id_servo = codec.frame_ids["ServoCommand"]
+        self._id_valve = codec.frame_ids["ValveCommand"]
+        self._id_status = codec.frame_ids["DaemonStatus"]
+        # reused value mappings: no kwargs dict per frame
+        self._servo_v: dict[str, float | int] = {"Enable": 0, "QuickStop": 0, "FaultReset": 0, "SpeedSetpoint": 0.0}
+        self._valve_v: dict[str, float | int] = {"Sol1DT": 0, "Sol2DT": 0, "Sol3DT": 0, "Sol4DT": 0}
+        self._status_v: dict[str, float | int] = {"Stage": 0, "State": 0, "ActiveFault": 0, "FaultCount": 0,
+                                                  "LoopOverruns": 0}
         self.valve_period = max(1, codec.cycle_ms["ValveCommand"])
         self.status_period = max(1, codec.cycle_ms["DaemonStatus"])
         self.sent = 0
@@ -67,7 +98,11 @@ class DaemonLink:
 
     @property
     def receive_ids(self) -> list[int]:
-        return sorted(self._names)
+        return sorted(self._handlers)
+
+    def fileno(self) -> int:
+        """The bus descriptor the loop may wait on (-1: none, e.g. python-can's in-process virtual bus)."""
+        return self.io.fileno()
 
     def _reject(self, why: str) -> None:
         key = why.split(":")[0]
@@ -76,48 +111,74 @@ class DaemonLink:
         self.last_reject = why
 
     # -- receive ------------------------------------------------------------------------------------
-    def poll(self, now: float) -> int:
-        """Drain every pending frame; returns how many were valid."""
+    def poll(self, now: float, until_position: bool = False) -> int:
+        """Drain every pending frame (or up to the first valid position frame); returns how many were valid."""
         n = 0
-        bus = self.bus
+        read, handlers, age = self.io.read_frame, self._handlers, self.m.age
         while True:
             try:
-                msg = bus.recv(timeout=0.0)
+                frame = read()
             except (can.CanError, OSError, ValueError) as exc:
                 self._bus_failed(now, f"receive failed: {exc}")
-                return n
-            if msg is None:
                 break
-            if msg.is_error_frame:
-                self._error_frame(msg, now)
+            if frame is None:
+                break
+            can_id, data, stamp = frame
+            h = handlers.get(can_id)  # flag bits (extended, remote, error) never match a feedback ID
+            if h is None:
+                self._unexpected(can_id, data, now)
                 continue
-            if msg.is_remote_frame or msg.is_extended_id:
-                self._reject("unexpected frame type")
-                continue
-            name = self._names.get(msg.arbitration_id)
-            if name is None:
-                self._reject(f"unknown id: 0x{msg.arbitration_id:03X}")
-                continue
+            src, apply = h
             try:
-                _, values = self.codec.decode(msg.arbitration_id, msg.data)
+                values = src.unpack(data)
             except FrameError as exc:
-                self._reject(f"{name}: {exc}")
+                self._reject(f"{src.frame}: {exc}")
                 continue
-            if self._apply(name, values, now):
-                n += 1
-                if name == "PositionFeedback":
-                    self.position_stamp = msg.timestamp  # host receive time (wall clock): latency figure
-        self.received += n
-        if n and self._bus_error_since is not None and not self._bus_off:
-            self._bus_error_since = None
-            self.m.bus_error = ""
+            counter, last = int(values["Counter"]), src.counter
+            src.counter = counter
+            if last is not None and counter != (last + 1) & 0xF:
+                self._counter_bad(src, last, counter)
+                continue
+            if not apply(values):
+                continue
+            src.last_rx = now
+            age[src.name] = 0
+            n += 1
+            if src.is_position:
+                self._position_arrived(stamp)
+                if until_position:
+                    break
+        if n:
+            self.received += n
+            if self._bus_error_since is not None and not self._bus_off:
+                self._bus_error_since = None
+                self.m.bus_error = ""
         return n
 
-    def _error_frame(self, msg: can.Message, now: float) -> None:
+    def _position_arrived(self, stamp: float) -> None:
+        """Arrival time of a position frame: the latency figure and the loop's phase reference."""
+        out = time.monotonic_ns()
+        self.position_rx_ns = out
+        self.position_stamp = stamp
+        arrival = 0
+        if stamp:  # wall-clock stamp (SocketCAN: the kernel; bench transports: the sender) -> monotonic
+            arrival = round(stamp * 1e9) - (time.time_ns() - out)
+            if not 0 <= out - arrival < 1_000_000_000:
+                arrival = 0  # a stamp from some other clock (adapter hardware time, another epoch)
+        self.position_arrival_ns = arrival
+
+    def _unexpected(self, can_id: int, data: bytes, now: float) -> None:
+        if can_id & CAN_ERR_FLAG:
+            self._error_frame(can_id & 0x1FFFFFFF, data, now)
+        elif can_id & (CAN_RTR_FLAG | CAN_EFF_FLAG):
+            self._reject("unexpected frame type")
+        else:
+            self._reject(f"unknown id: 0x{can_id:03X}")
+
+    def _error_frame(self, cls: int, data: bytes, now: float) -> None:
         """SocketCAN error frames carry the controller state (linux/can/error.h); nothing else does."""
         self._reject("error frame")
-        cls = msg.arbitration_id
-        ctrl = msg.data[1] if len(msg.data) > 1 else 0
+        ctrl = data[1] if len(data) > 1 else 0
         if cls & _CAN_ERR_BUSOFF:  # sticky until the controller reports its restart
             self._bus_off = True
             self._bus_failed(now, "bus-off (error frame from the CAN controller)")
@@ -129,68 +190,61 @@ class DaemonLink:
             elif ctrl & _CAN_ERR_CRTL_ACTIVE:
                 self.m.bus_error_passive = False
 
-    def _counter_ok(self, src: str, counter: int) -> bool:
-        last = self._last_counter[src]
-        self._last_counter[src] = counter
-        if last is None:
-            return True
+    def _counter_bad(self, src: _Source, last: int, counter: int) -> None:
         if counter == last:
-            self._reject(f"{src}: repeated alive counter {counter}")
-            return False
-        if counter != (last + 1) & 0xF:
-            self._reject(f"{src}: alive counter jumped {last} -> {counter}")
-            return False
+            self._reject(f"{src.name}: repeated alive counter {counter}")
+        else:
+            self._reject(f"{src.name}: alive counter jumped {last} -> {counter}")
+
+    # one handler per feedback frame: engineering units -> SI, flags -> bools; False rejects the frame
+    def _on_position(self, v: dict[str, float | int]) -> bool:
+        m = self.m
+        m.y = v["Position"] * _MM
+        m.position_error = bool(v["SensorError"])
+        m.position_out_of_range = bool(v["OutOfRange"])
         return True
 
-    def _apply(self, name: str, v: dict[str, float | int], now: float) -> bool:
-        src = FEEDBACK_SOURCES[name]
-        if not self._counter_ok(src, int(v["Counter"])):
+    def _on_p1(self, v: dict[str, float | int]) -> bool:
+        self.m.p1 = v["Pressure"] * _MPA
+        self.m.p1_error = bool(v["SensorError"])
+        return True
+
+    def _on_p2(self, v: dict[str, float | int]) -> bool:
+        self.m.p2 = v["Pressure"] * _MPA
+        self.m.p2_error = bool(v["SensorError"])
+        return True
+
+    def _on_drive(self, v: dict[str, float | int]) -> bool:
+        state = _DRIVE_STATES.get(int(v["DriveState"]))
+        if state is None:
+            self._reject(f"drive: unknown drive state {v['DriveState']}")
             return False
         m = self.m
-        if src == "position":
-            m.y = float(v["Position"]) * _MM
-            m.position_error = bool(v["SensorError"])
-            m.position_out_of_range = bool(v["OutOfRange"])
-            self.position_rx_ns = time.monotonic_ns()
-        elif src == "p1":
-            m.p1 = float(v["Pressure"]) * _MPA
-            m.p1_error = bool(v["SensorError"])
-        elif src == "p2":
-            m.p2 = float(v["Pressure"]) * _MPA
-            m.p2_error = bool(v["SensorError"])
-        elif src == "drive":
-            m.drive_speed_rps = float(v["ActualSpeed"]) * _RPM_TO_RPS
-            m.drive_torque_nm = float(v["Torque"])
-            try:
-                m.drive_state = DriveState(int(v["DriveState"]))
-            except ValueError:
-                self._reject(f"drive: unknown drive state {v['DriveState']}")
-                return False
-            m.drive_fault_code = int(v["FaultCode"])
-        else:
-            m.spool = (bool(v["Spool1DT"]), bool(v["Spool2DT"]), bool(v["Spool3DT"]), bool(v["Spool4DT"]))
-            m.charge_valve_open = bool(v["ChargeValveOpen"])
-            m.estop_ok = bool(v["EStopOk"])
-            m.io_error = bool(v["IoError"])
-        self._last_rx[src] = now
-        m.age[src] = 0
+        m.drive_speed_rps = v["ActualSpeed"] * _RPM_TO_RPS
+        m.drive_torque_nm = float(v["Torque"])
+        m.drive_state = state
+        m.drive_fault_code = int(v["FaultCode"])
+        return True
+
+    def _on_valves(self, v: dict[str, float | int]) -> bool:
+        m = self.m
+        m.spool = (bool(v["Spool1DT"]), bool(v["Spool2DT"]), bool(v["Spool3DT"]), bool(v["Spool4DT"]))
+        m.charge_valve_open = bool(v["ChargeValveOpen"])
+        m.estop_ok = bool(v["EStopOk"])
+        m.io_error = bool(v["IoError"])
         return True
 
     def tick(self, now: float) -> None:
         """Age every source in cycles of its own frame period (0 = a frame arrived within one period)."""
         age = self.m.age
-        for src, last in self._last_rx.items():
-            if last is None:
-                age[src] = 1_000_000
-            else:
-                age[src] = int((now - last) / self._period_s[src] + 1e-9)
+        for src in self._src.values():
+            last = src.last_rx
+            age[src.name] = 1_000_000 if last is None else int((now - last) / src.period_s + 1e-9)
 
     # -- send ---------------------------------------------------------------------------------------
-    def _send(self, msg: can.Message, data: bytes, now: float) -> None:
-        msg.data = bytearray(data)
-        msg.dlc = len(data)
+    def _send(self, can_id: int, data: bytes, now: float) -> None:
         try:
-            self.bus.send(msg, timeout=0.0)
+            self.io.write_frame(can_id, data)
             self.sent += 1
         except (can.CanError, OSError, ValueError) as exc:
             self.send_errors += 1
@@ -203,17 +257,20 @@ class DaemonLink:
 
     def send_command(self, cmd: Command, cycle: int, now: float) -> None:
         rpm = round(cmd.speed_rps * 60.0, 2) if math.isfinite(cmd.speed_rps) else 0.0  # min/max pass NaN through
-        rpm = max(-4000.0, min(4000.0, rpm))
-        self._send(self._msg_servo, self._servo.encode(Enable=int(cmd.enable), QuickStop=int(cmd.quick_stop),
-                                                       FaultReset=int(cmd.fault_reset), SpeedSetpoint=rpm), now)
+        v = self._servo_v
+        v["Enable"], v["QuickStop"], v["FaultReset"] = int(cmd.enable), int(cmd.quick_stop), int(cmd.fault_reset)
+        v["SpeedSetpoint"] = max(-4000.0, min(4000.0, rpm))
+        self._send(self._id_servo, self._servo.encode_into(v), now)
         s = cmd.sol
         if cycle % self.valve_period == 0 or s != self._sol_sent:  # cyclic, and at once on every change
             self._sol_sent = s
-            self._send(self._msg_valve, self._valve.encode(Sol1DT=int(s[0]), Sol2DT=int(s[1]), Sol3DT=int(s[2]),
-                                                           Sol4DT=int(s[3])), now)
+            w = self._valve_v
+            w["Sol1DT"], w["Sol2DT"], w["Sol3DT"], w["Sol4DT"] = int(s[0]), int(s[1]), int(s[2]), int(s[3])
+            self._send(self._id_valve, self._valve.encode_into(w), now)
 
     def send_status(self, stage: int, state: int, fault: int, fault_count: int, overruns: int,
                     now: float) -> None:
-        self._send(self._msg_status, self._status.encode(Stage=stage, State=state, ActiveFault=fault,
-                                                         FaultCount=min(fault_count, 255),
-                                                         LoopOverruns=min(overruns, 255)), now)
+        v = self._status_v
+        v["Stage"], v["State"], v["ActiveFault"] = stage, state, fault
+        v["FaultCount"], v["LoopOverruns"] = min(fault_count, 255), min(overruns, 255)
+        self._send(self._id_status, self._status.encode_into(v), now)

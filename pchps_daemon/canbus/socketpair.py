@@ -29,6 +29,7 @@ class SocketPairBus(can.BusABC):
         self._ids = None if receive_ids is None else frozenset(receive_ids)
         self.sock = sock
         sock.setblocking(False)
+        self._send, self._recv = sock.send, sock.recv
         self.peer_closed = False
         self.dropped = 0  # frames not sent because the peer's queue was full
 
@@ -36,33 +37,45 @@ class SocketPairBus(can.BusABC):
         return self.sock.fileno()
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        data = bytes(msg.data)
+        self.write_frame(msg.arbitration_id, bytes(msg.data))
+
+    def write_frame(self, can_id: int, data: bytes) -> None:
+        """One frame, stamped with the wall-clock send time (raw path of :mod:`.rawio`)."""
         try:
-            self.sock.send(_FRAME.pack(msg.arbitration_id, len(data), time.time(), data.ljust(8, b"\0")))
+            self._send(_FRAME.pack(can_id, len(data), time.time(), data))
         except BlockingIOError:
             self.dropped += 1
             raise can.CanOperationError("socketpair queue full") from None
         except OSError as exc:
             raise can.CanOperationError(f"socketpair send failed: {exc}") from None
 
-    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+    def read_frame(self) -> tuple[int, bytes, float] | None:
+        """The next frame that passes the receive filter as ``(can_id, data, stamp)``; None when none waits."""
+        ids, recv = self._ids, self._recv
         while True:
             try:
-                raw = self.sock.recv(64)
+                raw = recv(64)
             except BlockingIOError:
-                if not timeout or not select.select([self.sock], [], [], timeout)[0]:
-                    return None, True
-                timeout = 0.0
-                continue
+                return None
             except OSError as exc:
                 raise can.CanOperationError(f"socketpair receive failed: {exc}") from None
             if not raw:
                 self.peer_closed = True
-                return None, True
+                return None
             can_id, dlc, stamp, data = _FRAME.unpack(raw)
-            if self._ids is None or can_id in self._ids:
-                return can.Message(timestamp=stamp, arbitration_id=can_id, is_extended_id=False, dlc=dlc,
-                                   data=data[:dlc], is_rx=True), True
+            if ids is None or can_id in ids:
+                return can_id, data[:dlc], stamp
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        while True:
+            frame = self.read_frame()
+            if frame is not None:
+                can_id, data, stamp = frame
+                return can.Message(timestamp=stamp, arbitration_id=can_id, is_extended_id=False, dlc=len(data),
+                                   data=data, is_rx=True), True
+            if self.peer_closed or not timeout or not select.select([self.sock], [], [], timeout)[0]:
+                return None, True
+            timeout = 0.0
 
     def shutdown(self) -> None:
         super().shutdown()

@@ -17,6 +17,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--priority", type=int, default=0,
                    help="loop: SCHED_FIFO priority for the loop, the press and cyclictest (0 = SCHED_OTHER)")
     p.add_argument("--no-cyclictest", action="store_true", help="loop: skip the cyclictest comparison")
+    p.add_argument("--trigger", choices=("position", "deadline"), default="position",
+                   help="loop: what starts a cycle (loop.trigger; default position: the frame, deadline as guard)")
     p.add_argument("--no-reference", action="store_true",
                    help="plant: skip the solve_ivp reference comparison (needs SciPy, takes a few seconds)")
     p.add_argument("--condition", type=int, choices=(1, 2, 3, 4), default=None,
@@ -37,6 +39,6 @@ def execute(args: argparse.Namespace) -> int:
     if not 0 <= args.priority <= 99:
         print(f"pchps bench loop: --priority {args.priority} out of range; allowed 0..99", file=sys.stderr)
         return 2
-    print(json.dumps(run_loop_bench(args.seconds, priority=args.priority, cyclictest=not args.no_cyclictest),
-                     indent=2))
+    print(json.dumps(run_loop_bench(args.seconds, priority=args.priority, cyclictest=not args.no_cyclictest,
+                                    trigger=args.trigger), indent=2))
     return 0

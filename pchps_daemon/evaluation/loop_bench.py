@@ -141,8 +141,13 @@ def parse_cyclictest(out: str, period_us: int = 1000) -> dict[str, float | None]
         k = int(np.searchsorted(cum, q / 100 * total))
         return float(k) if k <= HIST_MAX_US else None
 
+    # periods the OS itself lost, counted as the daemon counts its own: floor(lateness / period) per wake-up
+    # (samples beyond the histogram at cyclictest's max: an upper bound for them)
+    buckets = np.arange(HIST_MAX_US + 1)
+    lost = int((counts * (buckets // period_us)).sum()) + overflows * int((max_us or 0) // period_us)
     return {"p50": pct(50), "p99": pct(99), "p999": pct(99.9), "max": max_us, "samples": total,
-            "overflows": overflows, "over_period": int(counts[period_us + 1:].sum()) + overflows}
+            "overflows": overflows, "over_period": int(counts[period_us + 1:].sum()) + overflows,
+            "lost_cycles": lost}
 
 
 # -- the benchmark ------------------------------------------------------------------------------------
@@ -174,10 +179,10 @@ def _pcts(a: np.ndarray, *qs: float) -> dict[str, float | None]:
 
 
 def run_loop_bench(seconds: float, *, priority: int = 0, period_s: float = 0.001,
-                   cyclictest: bool = True) -> dict[str, Any]:
+                   cyclictest: bool = True, trigger: str = "position") -> dict[str, Any]:
     base = DaemonConfig()
     cfg = dataclasses.replace(base, loop=dataclasses.replace(base.loop, period_s=period_s,
-                                                             realtime_priority=priority))
+                                                             realtime_priority=priority, trigger=trigger))
     codec = Codec()
     if abs(VirtualPressConfig().period_s - period_s) > 1e-12:
         raise ValueError(f"the virtual press runs at {VirtualPressConfig().period_s:g} s; bench period {period_s:g}")
@@ -216,6 +221,7 @@ def run_loop_bench(seconds: float, *, priority: int = 0, period_s: float = 0.001
         time.sleep(WARMUP_S)
         st, loop = daemon.loop.stats, daemon.loop
         n0, lost0, ev0, over0, lat0 = st.n, st.lost_cycles, st.lost_events, st.overruns, daemon.latency.n
+        trig0, drains0 = st.frame_triggered, st.drains
         cpu_t0, cpu_p0, steal0, load0 = loop.cpu_seconds(), os.times(), _cpu_steal(), os.getloadavg()[0]
         t0 = time.monotonic()
         ct_proc = None
@@ -257,6 +263,8 @@ def run_loop_bench(seconds: float, *, priority: int = 0, period_s: float = 0.001
             "lost_cycles": st.lost_cycles - lost0,
             "lost_events": st.lost_events - ev0,  # compare: cyclictest_us.over_period
             "overruns": st.overruns - over0,
+            "frame_triggered_cycles": st.frame_triggered - trig0,
+            "drains_per_cycle": round((st.drains - drains0) / max(1, n1 - n0), 2),
             "lateness_us": _pcts(late, 50, 99, 99.9),
             "compute_us": _pcts(comp, 50, 99),
             "compute_cpu_us": _pcts(comp_cpu, 50, 99),
@@ -266,6 +274,7 @@ def run_loop_bench(seconds: float, *, priority: int = 0, period_s: float = 0.001
             "cpu_percent_loop_thread": (round(100 * (cpu_t1 - cpu_t0) / elapsed, 2)
                                         if cpu_t0 is not None and cpu_t1 is not None else None),
             "scheduling": loop.sched_note or f"SCHED_FIFO {priority}",
+            "trigger": loop.trigger_note,
             "phase_lock": loop.phase.summary() if loop.phase is not None else None,
             "controller": f"slow_down={cfg.control.slow_down} hold={cfg.control.hold}",
             "press_cycles_started": press_cycles,

@@ -75,8 +75,11 @@ class Daemon:
         self.loop = PeriodicThread("pchps-loop", period, self._cycle, timer_slack_ns=cfg.loop.timer_slack_ns,
                                    fifo_priority=cfg.loop.realtime_priority,
                                    phase_ref=self._position_arrival if align else None,
-                                   phase_margin_s=cfg.loop.align_margin_s)
+                                   phase_margin_s=cfg.loop.align_margin_s,
+                                   trigger=self if align and cfg.loop.trigger == "position" else None)
         self.cycle_index = 0
+        self._period_s = period
+        self._trailing_drain = self.loop.trigger is not None
         self.internal_errors = 0
         self.last_internal_error = ""
         self._lock = threading.Lock()  # guards request/reply matching between client threads
@@ -84,7 +87,6 @@ class Daemon:
         self.latency = Ring()  # position frame in (host receive time) -> servo command sent, ns
         self._pos_arrival_ns = 0  # monotonic receive time of the newest position frame (0: none usable)
         self.unstamped_frames = 0  # position frames without a usable bus timestamp
-        self._pos_stamp = 0.0
         self._frozen = False
         self._switch_prev = 0.0
         self._closed = False
@@ -112,18 +114,9 @@ class Daemon:
                 # the loop. SimpleQueue.put never blocks; the log thread formats and writes.
                 self._log_q.put(f)
         if link.position_rx_ns:  # a new position frame was used in this cycle
-            out = time.monotonic_ns()
-            stamp = link.position_stamp
-            rx = 0
-            if stamp and stamp != self._pos_stamp:
-                # python-can stamps frames with wall-clock time when they reach the host (SocketCAN: the
-                # kernel; virtual: the sender's send()); map it onto the monotonic clock at this instant.
-                self._pos_stamp = stamp
-                rx = round(stamp * 1e9) - (time.time_ns() - out)
-                if not 0 <= out - rx < 1_000_000_000:
-                    rx = 0  # a stamp from some other clock (adapter hardware time, another epoch)
+            rx = link.position_arrival_ns
             if rx:
-                self.latency.add(out - rx)
+                self.latency.add(time.monotonic_ns() - rx)
             else:
                 # No usable arrival time: no latency figure rather than a wrong one, and no phase reference
                 # (locking onto our own poll time would push the grid later every cycle).
@@ -136,6 +129,12 @@ class Daemon:
                              len(core.sup.latched), self.loop.stats.overruns, now)
         self.telemetry.write(core.row)
         self.cycle_index += 1
+        # Trailing drain, for the next cycle: frames sent in the same burst as the position frame (the
+        # pressures, the drive) arrive while this cycle computes. Taken now, with the caches warm, they
+        # cost a fraction of what a wake-up of their own would; stamped with the next slot's time, they
+        # count as that cycle's frames (age 0), as they would had they been drained then.
+        if self._trailing_drain:
+            link.poll(now + self._period_s)
 
     # -- lifecycle ----------------------------------------------------------------------------------
     def _log_faults(self) -> None:
@@ -145,6 +144,17 @@ class Daemon:
 
     def _position_arrival(self) -> int:
         return self._pos_arrival_ns
+
+    # -- frame trigger (scheduler.FrameTrigger): the loop thread drains frames while it waits ---------
+    def fileno(self) -> int:
+        return self.link.fileno()
+
+    def pump(self, slot_s: float) -> int:
+        link = self.link
+        link.poll(slot_s, until_position=True)  # what follows the position frame: the cycle's own drain
+        if link.position_rx_ns:  # a valid position frame waits for this cycle
+            return link.position_arrival_ns or link.position_rx_ns
+        return 0
 
     def start(self) -> None:
         # Everything built so far (codec tables, numpy, cantools, config) lives for the whole run:
@@ -191,18 +201,37 @@ class Daemon:
     # -- requests from other threads ----------------------------------------------------------------
     def request(self, kind: str, condition: int | None = None, timeout: float = 1.0,
                 data: object = None) -> tuple[bool, str]:
-        """Hand a request to the loop and wait for its answer (applied at the next cycle start)."""
+        """Hand a request to the loop and wait for its answer (applied at the next cycle start).
+
+        A request the loop has not taken within ``timeout`` is withdrawn, so "not applied" is true: a late
+        start or jog never moves the press after its client gave up. One the loop took in the meantime is
+        answered within its cycle (a reset waiting for the drive: within DRIVE_RESET_WAIT_S)."""
         req = Request(kind, condition, data)
+        core = self.core
         with self._lock:
-            self.core.submit(req)
-            deadline = time.monotonic() + timeout
-            while time.monotonic() < deadline:
-                for r, ok, msg in list(self.core.replies):
-                    if r is req:
-                        self.core.replies.remove((r, ok, msg))
-                        return ok, msg
-                time.sleep(0.001)
-        return False, "the control loop did not answer in time"
+            core.submit(req)
+            answer = self._await_reply(req, timeout)
+            if answer is not None:
+                return answer
+            try:
+                core.requests.remove(req)  # atomic under the GIL, like the loop's popleft
+            except ValueError:
+                answer = self._await_reply(req, max(0.25, 20 * self.cfg.loop.period_s))
+                return answer or (False, "the control loop took the request but gave no answer")
+            return False, (f"not applied: the control loop did not take the request within {timeout:g} s "
+                           "(loop stalled or stopped)")
+
+    def _await_reply(self, req: Request, timeout: float) -> tuple[bool, str] | None:
+        replies = self.core.replies
+        deadline = time.monotonic() + timeout
+        while True:
+            for r, ok, msg in list(replies):
+                if r is req:
+                    replies.remove((r, ok, msg))
+                    return ok, msg
+            if time.monotonic() >= deadline:
+                return None
+            time.sleep(0.001)
 
     def sources_fresh(self) -> bool:
         return all(self.meas.fresh(s, self.cfg.limits.stale_cycles) for s in SOURCES)
@@ -233,6 +262,7 @@ class Daemon:
         if cpu is not None and started:
             h["cpu_percent"] = round(100.0 * cpu / max(1e-9, (time.monotonic_ns() - started) / 1e9), 2)
         h["scheduling"] = loop.sched_note or f"SCHED_FIFO {self.cfg.loop.realtime_priority}"
+        h["trigger"] = getattr(loop, "trigger_note", "deadline")
         phase = getattr(loop, "phase", None)
         h["phase_lock"] = phase.summary() if phase is not None else None
         return h

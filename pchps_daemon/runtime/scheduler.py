@@ -15,6 +15,15 @@ Mechanism, and why (figures from the 2-core development VM, see ``pchps bench lo
 - Optional phase lock to a reference frame (PhaseLock): the deadline grid moves, by small counted steps,
   to just after the position frame's arrival, so the frame-in -> command-out latency is lateness +
   compute + a margin instead of up to a whole period.
+- Frame-triggered cycles (``trigger``; the daemon's default where the bus has a descriptor): the thread
+  waits in ``poll()`` on the bus socket *and* a timerfd armed at the absolute deadline. A valid position
+  frame arriving after the previous deadline starts the cycle at once; the deadline is only the guard
+  for a late or missing frame, phase-locked half a period after the frame's median arrival (so a frame
+  may come half a period early or late and still start its own cycle). Why: the transducers send on
+  their own clock with their own jitter (the virtual press: its wake-up jitter, p99 ~150 us here), and a
+  timer-driven cycle must wait for the frame's worst case; started by the frame, frame-in -> command-out
+  is the OS's wake-up latency + compute. The controller still sees a uniform clock: each cycle runs with
+  its slot's nominal time (the deadline), one cycle per slot.
 - No allocation in the bookkeeping: fixed numpy rings. Per cycle: lateness, wall-clock compute, and the
   thread's CPU time for the cycle (tells slow code from a busy or stolen CPU).
 - ``gc.freeze()`` after start-up and the GIL switch interval are process-wide and set by the daemon
@@ -23,13 +32,16 @@ Mechanism, and why (figures from the 2-core development VM, see ``pchps bench lo
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import math
 import os
+import select
 import threading
 import time
 from collections.abc import Callable
+from typing import Protocol
 
 import numpy as np
 
@@ -70,6 +82,61 @@ def set_timer_slack(ns: int) -> bool:
     if _LIBC is None:
         return False
     return _LIBC.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(ns), 0, 0, 0) == 0
+
+
+class _Itimerspec(ctypes.Structure):
+    _fields_ = [("it_interval", _Timespec), ("it_value", _Timespec)]
+
+
+_TFD_NONBLOCK = 0o4000
+_TFD_CLOEXEC = 0o2000000
+
+
+class DeadlineTimer:
+    """A timerfd on CLOCK_MONOTONIC armed at absolute deadlines: pollable together with the bus socket.
+
+    Python 3.11 has no os.timerfd_create (3.13 has), hence ctypes. Re-arming discards an expiry not yet
+    read, so an early frame-triggered cycle never leaves a stale wake-up behind."""
+
+    def __init__(self) -> None:
+        if _LIBC is None:
+            raise OSError("libc not found")
+        fd = _LIBC.timerfd_create(_CLOCK_MONOTONIC, _TFD_NONBLOCK | _TFD_CLOEXEC)
+        if fd < 0:
+            raise OSError(ctypes.get_errno(), "timerfd_create failed")
+        self.fd: int = fd
+        self._spec = _Itimerspec()
+        self._settime = _LIBC.timerfd_settime
+        self._ref = ctypes.byref(self._spec)
+
+    def arm(self, deadline_ns: int) -> None:
+        v = self._spec.it_value
+        v.tv_sec, v.tv_nsec = divmod(max(deadline_ns, 1), 1_000_000_000)  # 0 would disarm
+        if self._settime(self.fd, _TIMER_ABSTIME, self._ref, None) != 0:
+            raise OSError(ctypes.get_errno(), "timerfd_settime failed")
+
+    def clear(self) -> None:
+        with contextlib.suppress(BlockingIOError):
+            os.read(self.fd, 8)
+
+    def close(self) -> None:
+        if self.fd >= 0:
+            os.close(self.fd)
+            self.fd = -1
+
+
+_POLL_BROKEN = select.POLLHUP | select.POLLERR | select.POLLNVAL
+
+
+class FrameTrigger(Protocol):
+    """What a frame-triggered loop waits on (see PeriodicThread)."""
+
+    def fileno(self) -> int:
+        """The bus descriptor (-1: none; the loop then runs on its timer alone)."""
+
+    def pump(self, slot_s: float) -> int:
+        """Drain waiting frames into the cycle of the slot ``slot_s``: the arrival time (monotonic ns) of a
+        new valid reference frame among them, else 0."""
 
 
 def try_sched_fifo(priority: int) -> str:
@@ -174,6 +241,8 @@ class LoopStats:
         self.lost_cycles = 0
         self.lost_events = 0  # wake-ups that skipped at least one period (one stall = one event)
         self.overruns = 0  # compute time longer than the period
+        self.frame_triggered = 0  # cycles started by the reference frame (the rest by the deadline)
+        self.drains = 0  # drains of the bus while waiting (frame-triggered loop): wake-ups spent on frames
         self.max_lateness_ns = 0
         self.max_compute_ns = 0
 
@@ -204,6 +273,8 @@ class LoopStats:
             "lost_cycles": self.lost_cycles,
             "lost_events": self.lost_events,
             "overruns": self.overruns,
+            "frame_triggered": self.frame_triggered,
+            "drains_while_waiting": self.drains,
             "lateness_us": {"p50": l50, "p99": l99, "p999": l999, "max": round(self.max_lateness_ns / 1e3, 1)},
             "compute_us": {"p50": c50, "p99": c99, "max": round(self.max_compute_ns / 1e3, 1)},
             "compute_cpu_us": {"p50": u50, "p99": u99},
@@ -233,10 +304,13 @@ class PhaseLock:
     ACQUIRE_FRAMES = 200
     STEP_LATE_NS = 10_000
 
-    def __init__(self, period_ns: int, margin_ns: int) -> None:
+    def __init__(self, period_ns: int, margin_ns: int, quantile: float = QUANTILE,
+                 step_late_ns: int = STEP_LATE_NS) -> None:
         self.period_ns = period_ns
         self.margin_ns = margin_ns
-        self.step_early_ns = max(1, round(self.STEP_LATE_NS * (1 - self.QUANTILE) / self.QUANTILE))
+        self.quantile = quantile
+        self.step_late_ns = step_late_ns
+        self.step_early_ns = max(1, round(step_late_ns * (1 - quantile) / quantile))
         self.locked = False
         self.last_ref = 0
         self.idle_cycles = 0
@@ -255,7 +329,7 @@ class PhaseLock:
             if not self.locked or self.idle_cycles > 3:  # stream stopped (or not yet there): hold still
                 return 0
             self.late_frames += 1
-            return self._apply(self.STEP_LATE_NS)
+            return self._apply(self.step_late_ns)
         self.idle_cycles = 0
         if not self.locked:
             self._acq[self._n_acq] = (ref_ns - deadline_ns) % p  # arrival phase on the grid, [0, p)
@@ -266,17 +340,17 @@ class PhaseLock:
             ph = self._acq.astype(np.float64) * (2 * math.pi / p)
             centre = math.atan2(float(np.sin(ph).mean()), float(np.cos(ph).mean())) * p / (2 * math.pi)
             unwrapped = (self._acq - centre + p / 2) % p - p / 2 + centre  # around the circular mean
-            shift = round(float(np.percentile(unwrapped, self.QUANTILE * 100))) + self.margin_ns
+            shift = round(float(np.percentile(unwrapped, self.quantile * 100))) + self.margin_ns
             return self._apply((shift + p // 2) % p - p // 2)  # at most half a period either way
         slack = deadline_ns - ref_ns
-        return self._apply(self.STEP_LATE_NS if slack < self.margin_ns else -self.step_early_ns)
+        return self._apply(self.step_late_ns if slack < self.margin_ns else -self.step_early_ns)
 
     def _apply(self, corr: int) -> int:
         self.shift_ns += corr
         return corr
 
     def summary(self) -> dict[str, object]:
-        return {"locked": self.locked, "late_frames": self.late_frames,
+        return {"locked": self.locked, "late_frames": self.late_frames, "quantile": self.quantile,
                 "shift_us": round(self.shift_ns / 1e3, 1), "margin_us": self.margin_ns / 1e3}
 
 
@@ -284,13 +358,18 @@ class PeriodicThread:
     """Runs ``body(now_s)`` every period on absolute deadlines in a dedicated thread.
 
     ``phase_ref``, if given, returns the monotonic arrival time (ns) of the newest reference frame; the
-    grid is then phase-locked to it (see PhaseLock). The thread's CPU time is readable from any thread
-    through ``cpu_seconds()`` (from /proc, no cost in the loop).
+    grid is then phase-locked to it (see PhaseLock). ``trigger``, if given and it has a descriptor, lets
+    the reference frame start the cycle before the deadline (module docstring); ``now_s`` is always the
+    slot's deadline. Lateness is wake-up minus the frame's arrival for a frame-started cycle, minus the
+    deadline otherwise: in both cases the OS's wake-up latency. Compute is the cycle's whole work,
+    including frames drained while waiting. The thread's CPU time is readable from any thread through
+    ``cpu_seconds()`` (from /proc, no cost in the loop).
     """
 
     def __init__(self, name: str, period_s: float, body: Callable[[float], None], *,
                  timer_slack_ns: int = 1000, fifo_priority: int = 0,
-                 phase_ref: Callable[[], int] | None = None, phase_margin_s: float = 30e-6) -> None:
+                 phase_ref: Callable[[], int] | None = None, phase_margin_s: float = 30e-6,
+                 trigger: FrameTrigger | None = None) -> None:
         self.name = name
         self.period_ns = round(period_s * 1e9)
         self.body = body
@@ -299,7 +378,15 @@ class PeriodicThread:
         self.fifo_priority = fifo_priority
         self.sched_note = ""
         self.phase_ref = phase_ref
-        self.phase = PhaseLock(self.period_ns, round(phase_margin_s * 1e9)) if phase_ref is not None else None
+        self.trigger = trigger
+        self.phase: PhaseLock | None = None
+        if phase_ref is not None and trigger is not None and trigger.fileno() >= 0:
+            # frame-triggered: the deadline is only the guard, half a period after the frame's median arrival,
+            # so a frame may come up to half a period early or late and still start its own cycle
+            self.phase = PhaseLock(self.period_ns, self.period_ns // 2, quantile=0.5, step_late_ns=1000)
+        elif phase_ref is not None:
+            self.phase = PhaseLock(self.period_ns, round(phase_margin_s * 1e9))
+        self.trigger_note = "deadline" if trigger is None else ""
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.error: BaseException | None = None
@@ -331,6 +418,29 @@ class PeriodicThread:
         # loop; refused, the loop runs under SCHED_OTHER and sched_note says why.
         set_timer_slack(self.timer_slack_ns)
         self.sched_note = try_sched_fifo(self.fifo_priority)
+        timer = None
+        fd = self.trigger.fileno() if self.trigger is not None else -1
+        if fd >= 0:
+            try:
+                timer = DeadlineTimer()
+                self.trigger_note = "reference frame, deadline as guard"
+            except OSError as exc:
+                self.trigger_note = f"deadline (no timerfd: {exc})"
+        elif self.trigger is not None:
+            self.trigger_note = "deadline (the bus has no descriptor to wait on)"
+        try:
+            if timer is not None:
+                try:
+                    self._run_triggered(timer, fd)
+                finally:
+                    timer.close()
+            else:
+                self._run_timed()
+        except Exception as exc:  # the loop must not die silently: the owner sees .error and goes safe
+            self.error = exc
+            raise
+
+    def _run_timed(self) -> None:
         period = self.period_ns
         ts = _Timespec()
         mono = time.monotonic_ns
@@ -339,11 +449,72 @@ class PeriodicThread:
         deadline = self.started_ns + period
         stats = self.stats
         phase, ref = self.phase, self.phase_ref
-        try:
-            while not self._stop.is_set():
-                sleep_until(deadline, ts)
+        while not self._stop.is_set():
+            sleep_until(deadline, ts)
+            woke = mono()
+            c0 = cpu()
+            late = woke - deadline
+            if late > period:  # missed whole cycles: skip them, count them
+                missed = late // period
+                stats.lost_cycles += int(missed)
+                stats.lost_events += 1
+                deadline += missed * period
+                late = woke - deadline
+            self.body(deadline / 1e9)
+            stats.add(late, mono() - woke, cpu() - c0)
+            self.progress += 1
+            if phase is not None and ref is not None:
+                deadline += phase.update(deadline, ref())
+            deadline += period
+
+    def _run_triggered(self, timer: DeadlineTimer, bus_fd: int) -> None:
+        assert self.trigger is not None
+        pump = self.trigger.pump
+        period = self.period_ns
+        mono = time.monotonic_ns
+        cpu = time.thread_time_ns
+        poller = select.poll()
+        poller.register(timer.fd, select.POLLIN)
+        wait = poller.poll
+        guard_ms = max(1, 2 * period // 1_000_000)  # a safety net only: the timerfd wakes the poll
+        self.started_ns = mono()
+        deadline = self.started_ns + period
+        stats = self.stats
+        phase, ref = self.phase, self.phase_ref
+        tfd = timer.fd
+        while not self._stop.is_set():
+            window_open = deadline - period  # a frame from before this belongs to the previous slot
+            timer.arm(deadline)
+            watching = True
+            poller.register(bus_fd, select.POLLIN)
+            busy = busy_cpu = 0
+            frame_at = 0
+            slot_s = deadline / 1e9
+            while True:
+                events = wait(guard_ms)
                 woke = mono()
+                if woke >= deadline or any(f == tfd for f, _ in events):
+                    break
+                if not events:
+                    continue
+                if events[0][1] & _POLL_BROKEN:  # peer gone, socket error: wait for the timer alone
+                    poller.unregister(bus_fd)
+                    watching = False
                 c0 = cpu()
+                got = pump(slot_s)
+                stats.drains += 1
+                if got > window_open:
+                    frame_at = got
+                    break
+                busy += mono() - woke
+                busy_cpu += cpu() - c0
+            if watching:
+                poller.unregister(bus_fd)
+            if frame_at:  # compute counts from this wake-up, the triggering drain included
+                late = max(0, woke - frame_at)
+                stats.frame_triggered += 1
+            else:
+                timer.clear()
                 late = woke - deadline
                 if late > period:  # missed whole cycles: skip them, count them
                     missed = late // period
@@ -351,12 +522,12 @@ class PeriodicThread:
                     stats.lost_events += 1
                     deadline += missed * period
                     late = woke - deadline
-                self.body(deadline / 1e9)
-                stats.add(late, mono() - woke, cpu() - c0)
-                self.progress += 1
-                if phase is not None and ref is not None:
-                    deadline += phase.update(deadline, ref())
-                deadline += period
-        except Exception as exc:  # the loop must not die silently: the owner sees .error and goes safe
-            self.error = exc
-            raise
+                    slot_s = deadline / 1e9
+                c0 = cpu()
+            self.body(slot_s)
+            end = mono()
+            stats.add(late, end - woke + busy, cpu() - c0 + busy_cpu)
+            self.progress += 1
+            if phase is not None and ref is not None:
+                deadline += phase.update(deadline, ref())
+            deadline += period

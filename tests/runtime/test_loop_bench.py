@@ -36,7 +36,10 @@ def test_parse_cyclictest_histogram() -> None:
     assert ct["p50"] == 10 and ct["p99"] == 300 and ct["max"] == 25000
     assert ct["p999"] is None and ct["overflows"] == 1  # beyond the histogram: not silently clipped
     assert ct["over_period"] == 1
-    assert parse_cyclictest(CYCLICTEST_OUT, period_us=100)["over_period"] == 3
+    assert ct["lost_cycles"] == 25  # the overflow sample, counted at the 25 ms max: 25 periods
+    fast = parse_cyclictest(CYCLICTEST_OUT, period_us=100)
+    assert fast["over_period"] == 3
+    assert fast["lost_cycles"] == 2 * 3 + 250  # two wake-ups 300 us late at 100 us: 3 periods each
 
 
 def test_parse_cyclictest_refuses_empty_output() -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import socket
 import threading
 import time
 
@@ -190,3 +191,101 @@ def test_ring_percentiles_match_numpy(n: int) -> None:
     got = r.summary(50, 99, 99.9)
     want = np.percentile(values / 1e3, [50, 99, 99.9])
     assert [got["p50"], got["p99"], got["p999"]] == pytest.approx(list(want), abs=0.051)
+
+
+class _SocketTrigger:
+    """A reference-frame source for the frame-triggered loop: datagrams carrying their monotonic send time."""
+
+    def __init__(self) -> None:
+        self.rx, self.tx = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        self.rx.setblocking(False)
+        self.newest = 0
+        self.pumps = 0
+
+    def fileno(self) -> int:
+        return self.rx.fileno()
+
+    def pump(self, slot_s: float) -> int:
+        self.pumps += 1
+        got = 0
+        while True:
+            try:
+                raw = self.rx.recv(16)
+            except BlockingIOError:
+                break
+            if not raw:
+                break
+            got = self.newest = int.from_bytes(raw, "little")
+        return got
+
+    def send(self) -> None:
+        self.tx.send(time.monotonic_ns().to_bytes(8, "little"))
+
+
+def _sender(trig: _SocketTrigger, period_s: float, n: int, phase_s: float) -> threading.Thread:
+    def run() -> None:
+        t = time.monotonic() + phase_s
+        for _ in range(n):
+            t += period_s
+            time.sleep(max(0.0, t - time.monotonic()))
+            trig.send()
+
+    th = threading.Thread(target=run, daemon=True)
+    th.start()
+    return th
+
+
+def test_frame_triggered_loop_runs_on_the_frame_and_falls_back_to_the_deadline() -> None:
+    period = 0.004
+    trig = _SocketTrigger()
+    calls: list[tuple[float, int, int]] = []  # (slot time, wall time at the call, newest frame then)
+    loop = PeriodicThread("t", period, lambda now: calls.append((now, time.monotonic_ns(), trig.newest)),
+                          phase_ref=lambda: trig.newest, trigger=trig)
+    loop.start()
+    try:
+        sender = _sender(trig, period, 250, 0.0013)
+        sender.join(10.0)
+        triggered = loop.stats.frame_triggered
+        n_frames = len(calls)
+        time.sleep(0.3)  # frames stopped: the deadline alone drives the loop now
+        after_stop = loop.stats.frame_triggered
+        trig.tx.close()  # peer gone: the socket polls "hung up" for ever; the loop must not spin on it
+        cpu0, t0, c0 = loop.cpu_seconds(), time.monotonic(), loop.stats.cycles
+        time.sleep(0.4)
+        cpu1, t1, c1 = loop.cpu_seconds(), time.monotonic(), loop.stats.cycles
+    finally:
+        loop.stop()
+    assert loop.error is None and "reference frame" in loop.trigger_note
+    assert loop.phase is not None and loop.phase.quantile == 0.5
+    # most cycles started on their frame (the first ones while the guard grid was still moving into place)
+    assert triggered > 0.6 * n_frames, (triggered, n_frames)
+    slots = np.array([c[0] for c in calls])
+    steps = np.diff(slots) / period
+    # one cycle per slot: the grid moves only by the phase lock's corrections (once up to half a period
+    # when it acquires, then 1 us steps), never to the frame's arrival time itself
+    assert steps.min() >= 0.5 - 1e-6
+    assert np.mean(np.abs(steps - np.round(steps)) <= 1.5e-6 / period) > 0.95
+    # a frame-started cycle runs right after its frame, not at the grid's convenience
+    gaps = np.array([(w - f) / 1e9 for _, w, f in calls[len(calls) // 2:n_frames] if f])
+    assert np.median(gaps) < period / 2, np.median(gaps)
+    assert after_stop == triggered or after_stop - triggered <= 2
+    assert c1 - c0 >= 0.5 * (t1 - t0) / period  # still cycling on the deadline after the peer left
+    assert cpu0 is not None and cpu1 is not None and cpu1 - cpu0 < 0.5 * (t1 - t0)  # and not busy-looping
+    trig.rx.close()
+
+
+def test_a_loop_without_a_descriptor_runs_on_its_timer() -> None:
+    class NoFd:
+        def fileno(self) -> int:
+            return -1
+
+        def pump(self, slot_s: float) -> int:
+            raise AssertionError("never drained by the loop itself")
+
+    stamps: list[float] = []
+    loop = PeriodicThread("t", 0.002, stamps.append, trigger=NoFd())
+    loop.start()
+    time.sleep(0.1)
+    loop.stop()
+    assert loop.error is None and len(stamps) > 10 and "no descriptor" in loop.trigger_note
+    assert loop.stats.frame_triggered == 0

@@ -1,0 +1,138 @@
+"""The loop's frame adapters give exactly what python-can's own path gives, without a Message per frame."""
+
+from __future__ import annotations
+
+import errno
+import socket
+import struct
+import time
+
+import can
+import pytest
+
+from pchps_daemon.canbus import rawio
+from pchps_daemon.canbus.rawio import (
+    CAN_EFF_FLAG,
+    CAN_ERR_FLAG,
+    CAN_RTR_FLAG,
+    MessageIO,
+    SocketcanIO,
+    frame_io,
+    message_to_raw,
+)
+from pchps_daemon.canbus.socketpair import SocketPairBus
+
+_CF = struct.Struct("=IB3x8s")
+
+
+class _FakeCanSocket:
+    """What the kernel hands a raw CAN socket reader: recvmsg tuples; what it takes: 16-byte frames."""
+
+    def __init__(self) -> None:
+        self.rx: list[object] = []
+        self.tx: list[tuple[bytes, int]] = []
+
+    def recvmsg(self, bufsize: int, ancbufsize: int, flags: int) -> tuple[bytes, list, int, object]:
+        assert flags & socket.MSG_DONTWAIT and bufsize >= 72 and ancbufsize >= 16
+        if not self.rx:
+            raise BlockingIOError(errno.EAGAIN, "no frame")
+        item = self.rx.pop(0)
+        if isinstance(item, OSError):
+            raise item
+        return item  # type: ignore[return-value]
+
+    def send(self, data: bytes, flags: int) -> int:
+        if flags != socket.MSG_DONTWAIT:
+            raise AssertionError("a blocking send in the control loop")
+        if len(self.tx) >= 2:
+            raise OSError(errno.ENOBUFS, "No buffer space available")
+        self.tx.append((data, flags))
+        return len(data)
+
+    def fileno(self) -> int:
+        return 42
+
+
+def _stamped(cf: bytes, sec: int, nsec: int) -> tuple[bytes, list, int, object]:
+    anc = [(socket.SOL_SOCKET, rawio._SO_TIMESTAMPNS, struct.pack("@ll", sec, nsec))]
+    return cf, anc, 0, ("vcan0", 0x0C)
+
+
+def test_socketcan_reader_parses_like_python_can() -> None:
+    s = _FakeCanSocket()
+    s.rx = [
+        _stamped(_CF.pack(0x181, 3, b"\x01\x02\x03"), 1_700_000_000, 250_000_000),
+        _stamped(_CF.pack(0x1ABCDE | CAN_EFF_FLAG, 8, bytes(range(8))), 5, 0),
+        _stamped(_CF.pack(0x004 | CAN_ERR_FLAG, 8, b"\x00\x10" + bytes(6)), 6, 1),
+        _stamped(_CF.pack(0x123 | CAN_RTR_FLAG, 0, bytes(8)), 7, 0),
+        (_CF.pack(0x200, 2, b"\xaa\xbb"), [], 0, None),  # no timestamp: 0.0, not a made-up time
+    ]
+    io = SocketcanIO(s)  # type: ignore[arg-type]
+    assert io.read_frame() == (0x181, b"\x01\x02\x03", pytest.approx(1_700_000_000.25))
+    assert io.read_frame() == (0x1ABCDE | CAN_EFF_FLAG, bytes(range(8)), 5.0)
+    cid, data, _ = io.read_frame()  # type: ignore[misc]
+    assert cid & CAN_ERR_FLAG and data[1] == 0x10
+    assert io.read_frame() == (0x123 | CAN_RTR_FLAG, b"", 7.0)
+    assert io.read_frame() == (0x200, b"\xaa\xbb", 0.0)
+    assert io.read_frame() is None  # empty: None, never a block
+    s.rx = [OSError(errno.ENETDOWN, "Network is down")]
+    with pytest.raises(can.CanOperationError, match="Network is down"):
+        io.read_frame()
+    assert io.fileno() == 42
+
+
+def test_socketcan_writer_sends_struct_can_frame_without_blocking() -> None:
+    s = _FakeCanSocket()
+    io = SocketcanIO(s)  # type: ignore[arg-type]
+    io.write_frame(0x201, b"\x10\x20")
+    io.write_frame(0x202, bytes(8))
+    assert s.tx[0][0] == _CF.pack(0x201, 2, b"\x10\x20") and len(s.tx[0][0]) == 16
+    with pytest.raises(can.CanOperationError, match="No buffer space"):  # full queue: an error, not a wait
+        io.write_frame(0x203, b"\x00")
+
+
+def test_message_io_matches_python_can_on_the_virtual_bus() -> None:
+    ch = f"rawio-{time.monotonic_ns()}"
+    a = can.Bus(interface="virtual", channel=ch, ignore_config=True, receive_own_messages=False)
+    b = can.Bus(interface="virtual", channel=ch, ignore_config=True, receive_own_messages=False)
+    try:
+        io = frame_io(a)
+        assert isinstance(io, MessageIO) and io.fileno() == -1  # no descriptor: the loop runs on its timer
+        io.write_frame(0x201, b"\x01\x02")
+        io.write_frame(0x1234567 | CAN_EFF_FLAG, b"\x03")
+        m1, m2 = b.recv(1.0), b.recv(1.0)
+        assert m1 is not None and m1.arbitration_id == 0x201 and bytes(m1.data) == b"\x01\x02"
+        assert not m1.is_extended_id
+        assert m2 is not None and m2.arbitration_id == 0x1234567 and m2.is_extended_id
+        b.send(can.Message(arbitration_id=0x181, is_extended_id=False, data=b"\x05"))
+        b.send(can.Message(arbitration_id=0x7, is_extended_id=True, is_remote_frame=True, dlc=0))
+        assert io.read_frame() == (0x181, b"\x05", pytest.approx(time.time(), abs=5))
+        assert io.read_frame()[0] == 0x7 | CAN_EFF_FLAG | CAN_RTR_FLAG  # type: ignore[index]
+        assert io.read_frame() is None
+    finally:
+        a.shutdown()
+        b.shutdown()
+
+
+def test_message_to_raw_sets_the_socketcan_flag_bits() -> None:
+    err = can.Message(arbitration_id=0x40, is_error_frame=True, is_extended_id=False, data=bytes(8), timestamp=3.0)
+    assert message_to_raw(err) == (0x40 | CAN_ERR_FLAG, bytes(8), 3.0)
+
+
+def test_socketpair_raw_path_equals_its_message_path() -> None:
+    a, b = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    rx, tx = SocketPairBus(a, [0x180]), SocketPairBus(b)
+    try:
+        assert frame_io(rx) is rx and rx.read_frame() is None
+        tx.write_frame(0x180, b"\x01\x02\x03")
+        tx.write_frame(0x181, b"\x09")  # filtered out, as SocketCAN's kernel filter would
+        tx.send(can.Message(arbitration_id=0x180, is_extended_id=False, data=bytes(range(8))))
+        cid, data, stamp = rx.read_frame()  # type: ignore[misc]
+        assert (cid, data) == (0x180, b"\x01\x02\x03") and abs(stamp - time.time()) < 5
+        m = rx.recv(0.0)
+        assert m is not None and bytes(m.data) == bytes(range(8)) and m.dlc == 8
+        assert rx.read_frame() is None
+    finally:
+        tx.shutdown()
+    assert rx.read_frame() is None and rx.peer_closed
+    rx.shutdown()
