@@ -30,6 +30,9 @@ class LoopSettings:
     period_s: float = param(0.001, "s", 0.0005, 0.010, doc="control period (1 kHz default)")
     realtime_priority: int = param(0, "-", 0, 99, doc="SCHED_FIFO priority of the loop thread; 0 = normal")
     timer_slack_ns: int = param(1000, "ns", 1, 1_000_000, doc="prctl timer slack of the loop thread")
+    cpu_latency_us: int = param(0, "us", -1, 10_000, doc="PM QoS limit on CPU wake-up latency while the daemon "
+                                "runs (/dev/cpu_dma_latency): 0 keeps the CPUs out of deep idle states, as cyclictest "
+                                "does; -1 leaves the system's setting")
     trigger: str = param("position", "-", doc="what starts a cycle: the position frame's arrival, with the "
                          "deadline as guard (needs a bus with a descriptor, e.g. SocketCAN), or the deadline alone",
                          choices=("position", "deadline"))

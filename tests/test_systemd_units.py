@@ -222,6 +222,23 @@ def test_daemon_unit_fits_a_can_daemon(daemon_unit: dict[str, list[tuple[str, st
     assert not values(daemon_unit, s, "CPUSchedulingPolicy"), "only the loop thread should run real-time"
 
 
+def test_daemon_may_hold_the_cpu_wakeup_latency_request(daemon_unit: dict[str, list[tuple[str, str]]]) -> None:
+    """The PM QoS device the loop holds (scheduler.CPU_LATENCY_DEVICE) reaches the service: bound into its
+    private /dev, allowed by the device policy, and writable by its group through the shipped udev rule."""
+    from pchps_daemon.runtime.scheduler import CPU_LATENCY_DEVICE
+
+    s = "Service"
+    assert one(daemon_unit, s, "PrivateDevices") == "yes"
+    assert f"-{CPU_LATENCY_DEVICE}" in values(daemon_unit, s, "BindPaths")  # "-": a kernel without it still starts
+    assert f"{CPU_LATENCY_DEVICE} w" in values(daemon_unit, s, "DeviceAllow")
+    rule = (UNIT_DIR / "udev" / "60-pchps-cpu-latency.rules").read_text()
+    lines = [ln for ln in rule.splitlines() if ln.strip() and not ln.startswith("#")]
+    assert len(lines) == 1
+    keys = dict(re.findall(r'(\w+)==?"([^"]*)"', lines[0]))
+    assert keys["KERNEL"] == Path(CPU_LATENCY_DEVICE).name and keys["SUBSYSTEM"] == "misc"
+    assert keys["GROUP"] == one(daemon_unit, s, "Group") and keys["MODE"] == "0660"
+
+
 def _exec_argv(unit: dict[str, list[tuple[str, str]]]) -> list[str]:
     return shlex.split(one(unit, "Service", "ExecStart"))
 

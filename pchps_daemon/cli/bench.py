@@ -17,6 +17,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--priority", type=int, default=0,
                    help="loop: SCHED_FIFO priority for the loop, the press and cyclictest (0 = SCHED_OTHER)")
     p.add_argument("--no-cyclictest", action="store_true", help="loop: skip the cyclictest comparison")
+    p.add_argument("--cpu-latency-us", type=int, default=0,
+                   help="loop: PM QoS CPU wake-up latency limit the daemon holds (loop.cpu_latency_us; -1: none)")
     p.add_argument("--trigger", choices=("position", "deadline"), default="position",
                    help="loop: what starts a cycle (loop.trigger; default position: the frame, deadline as guard)")
     p.add_argument("--no-reference", action="store_true",
@@ -36,9 +38,13 @@ def execute(args: argparse.Namespace) -> int:
     if not 1.0 <= args.seconds <= 3600.0:
         print(f"pchps bench loop: --seconds {args.seconds:g} out of range; allowed 1..3600", file=sys.stderr)
         return 2
+    if not -1 <= args.cpu_latency_us <= 10_000:
+        print(f"pchps bench loop: --cpu-latency-us {args.cpu_latency_us} out of range; allowed -1..10000",
+              file=sys.stderr)
+        return 2
     if not 0 <= args.priority <= 99:
         print(f"pchps bench loop: --priority {args.priority} out of range; allowed 0..99", file=sys.stderr)
         return 2
     print(json.dumps(run_loop_bench(args.seconds, priority=args.priority, cyclictest=not args.no_cyclictest,
-                                    trigger=args.trigger), indent=2))
+                                    trigger=args.trigger, cpu_latency_us=args.cpu_latency_us), indent=2))
     return 0

@@ -14,19 +14,24 @@ under test is unchanged: ``Daemon(cfg, bus=...)``.
 What is measured, after a warm-up (phase lock acquired, fresh frames from every node), while the
 daemon runs press cycles back to back with AIRC in slow-down and hold:
 
-- ``lateness_us``: wake-up time minus the absolute deadline, every cycle; ``lost_cycles``: whole
-  periods skipped, ``lost_events``: wake-ups that skipped any (one 80 ms stall of the machine = 80 lost
-  cycles, 1 event; cyclictest's ``over_period`` counts the same events for the OS); ``overruns``:
-  cycles whose compute took longer than the period.
-- ``compute_us``: wake-up to the end of the cycle (drain + decode, control core, encode + send).
+- ``lateness_us``: wake-up latency, every cycle: wake-up minus the position frame's arrival for a cycle
+  the frame started (``loop.trigger: position``, ``frame_triggered_cycles``), wake-up minus the
+  deadline otherwise; ``lost_cycles``: whole periods skipped, ``lost_events``: wake-ups that skipped
+  any (one 80 ms stall of the machine = 80 lost cycles, 1 event; cyclictest's ``over_period`` and
+  ``lost_cycles`` count the same for the OS); ``overruns``: cycles whose compute took longer than the
+  period.
+- ``compute_us``: the cycle's whole work, wall clock: from the wake-up that started it (frames drained
+  while waiting included) to the end of the cycle (drain + decode, control core, encode + send, the
+  trailing drain).
 - ``latency_us``: the position frame's arrival on the host (its send time in the press process, as
-  python-can's virtual bus stamps it; SocketCAN would give the kernel receive time) to the servo
-  command frame handed to the kernel.
+  the socketpair transport stamps it; SocketCAN gives the kernel receive time) to the servo command
+  frame handed to the kernel.
 - ``cpu_percent``: CPU of the daemon process (all threads) over the run, in % of one core;
   ``cpu_percent_loop_thread`` the loop thread alone (from /proc).
 - ``cyclictest_us``: Debian's cyclictest run *at the same time* (same period, same scheduling
-  policy and priority as the loop, ``--default-system`` so it does not tune the machine for the
-  daemon either), hence under the same load; ``lateness_p99_ratio`` = the daemon's p99 / cyclictest's.
+  policy and priority as the loop, ``--default-system`` so it does not tune the machine by itself),
+  hence under the same load and the same PM QoS request the daemon holds (``loop.cpu_latency_us``,
+  system-wide); ``lateness_p99_ratio`` = the daemon's p99 / cyclictest's.
 """
 
 from __future__ import annotations
@@ -179,10 +184,10 @@ def _pcts(a: np.ndarray, *qs: float) -> dict[str, float | None]:
 
 
 def run_loop_bench(seconds: float, *, priority: int = 0, period_s: float = 0.001,
-                   cyclictest: bool = True, trigger: str = "position") -> dict[str, Any]:
+                   cyclictest: bool = True, trigger: str = "position", cpu_latency_us: int = 0) -> dict[str, Any]:
     base = DaemonConfig()
-    cfg = dataclasses.replace(base, loop=dataclasses.replace(base.loop, period_s=period_s,
-                                                             realtime_priority=priority, trigger=trigger))
+    cfg = dataclasses.replace(base, loop=dataclasses.replace(base.loop, period_s=period_s, realtime_priority=priority,
+                                                             trigger=trigger, cpu_latency_us=cpu_latency_us))
     codec = Codec()
     if abs(VirtualPressConfig().period_s - period_s) > 1e-12:
         raise ValueError(f"the virtual press runs at {VirtualPressConfig().period_s:g} s; bench period {period_s:g}")
@@ -275,6 +280,7 @@ def run_loop_bench(seconds: float, *, priority: int = 0, period_s: float = 0.001
                                         if cpu_t0 is not None and cpu_t1 is not None else None),
             "scheduling": loop.sched_note or f"SCHED_FIFO {priority}",
             "trigger": loop.trigger_note,
+            "cpu_wakeup_latency": daemon.cpu_latency_note,
             "phase_lock": loop.phase.summary() if loop.phase is not None else None,
             "controller": f"slow_down={cfg.control.slow_down} hold={cfg.control.hold}",
             "press_cycles_started": press_cycles,

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import os
 import queue
 import sys
 import threading
@@ -26,7 +27,7 @@ from ..core.cycle import TELEMETRY_FIELDS, ControlCore, Request
 from ..core.faults import Fault, FaultCode, Level
 from ..core.feedback import SOURCES, Command, Measurements
 from ..settings import DaemonConfig
-from .scheduler import PeriodicThread, Ring, prefaulted
+from .scheduler import PeriodicThread, Ring, hold_cpu_wakeup_latency, prefaulted
 
 log = logging.getLogger("pchps.daemon")
 
@@ -89,6 +90,8 @@ class Daemon:
         self.unstamped_frames = 0  # position frames without a usable bus timestamp
         self._frozen = False
         self._switch_prev = 0.0
+        self._cpu_latency_fd: int | None = None
+        self.cpu_latency_note = "not started"
         self._closed = False
         self._log_q: queue.SimpleQueue[Fault | None] = queue.SimpleQueue()
         self._log_thread = threading.Thread(target=self._log_faults, name="pchps-fault-log", daemon=True)
@@ -123,7 +126,8 @@ class Daemon:
                 self.unstamped_frames += 1
             self._pos_arrival_ns = rx
             link.position_rx_ns = 0
-        if self.cycle_index % link.status_period == 0:
+        # half a status period after the cyclic valve frame (index 0): no cycle carries both extra frames
+        if self.cycle_index % link.status_period == link.status_period // 2:
             act = core.sup.active
             link.send_status(int(core.seq.stage), int(core.state), int(act.code) if act else 0,
                              len(core.sup.latched), self.loop.stats.overruns, now)
@@ -172,6 +176,10 @@ class Daemon:
         # interrupted at all: status views therefore compute over short windows.)
         self._switch_prev = sys.getswitchinterval()
         sys.setswitchinterval(min(self._switch_prev, self.cfg.loop.period_s / 10))
+        self._cpu_latency_fd, note = hold_cpu_wakeup_latency(self.cfg.loop.cpu_latency_us)
+        self.cpu_latency_note = note or f"held at {self.cfg.loop.cpu_latency_us} us"
+        if note and self.cfg.loop.cpu_latency_us >= 0:
+            log.warning("CPU wake-up latency limit not held (%s): expect later wake-ups", note)
         self._log_thread.start()
         self.loop.start()
 
@@ -194,6 +202,9 @@ class Daemon:
             self.bus.shutdown()
         if self._switch_prev:
             sys.setswitchinterval(self._switch_prev)
+        if self._cpu_latency_fd is not None:
+            os.close(self._cpu_latency_fd)  # ends the PM QoS request
+            self._cpu_latency_fd = None
         if self._frozen:
             gc.unfreeze()  # let a test suite or an embedding process reclaim what this daemon held
             self._frozen = False
@@ -263,6 +274,7 @@ class Daemon:
             h["cpu_percent"] = round(100.0 * cpu / max(1e-9, (time.monotonic_ns() - started) / 1e9), 2)
         h["scheduling"] = loop.sched_note or f"SCHED_FIFO {self.cfg.loop.realtime_priority}"
         h["trigger"] = getattr(loop, "trigger_note", "deadline")
+        h["cpu_wakeup_latency"] = self.cpu_latency_note
         phase = getattr(loop, "phase", None)
         h["phase_lock"] = phase.summary() if phase is not None else None
         return h

@@ -139,6 +139,32 @@ class FrameTrigger(Protocol):
         new valid reference frame among them, else 0."""
 
 
+CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
+
+
+def hold_cpu_wakeup_latency(limit_us: int, device: str = CPU_LATENCY_DEVICE) -> tuple[int | None, str]:
+    """Ask the kernel's PM QoS to keep every CPU's wake-up latency under ``limit_us`` while the fd stays open.
+
+    Why: an idle CPU drops into deep sleep states (on a VM: the vCPU halts and the host runs something else)
+    and waking from them, with caches gone cold, is most of a 1 kHz loop's lateness and much of its compute
+    (``pchps bench loop``: lateness p50 45 -> 8 us here). cyclictest holds the same request unless told
+    not to; tuned's latency-performance profile and RT tuning guides do the same. The cost is power: with
+    0 the CPUs poll instead of sleeping. The request ends when the returned descriptor is closed.
+    Returns (fd, "") or (None, why not)."""
+    if limit_us < 0:
+        return None, "not requested"
+    try:
+        fd = os.open(device, os.O_WRONLY | os.O_CLOEXEC)
+    except OSError as exc:
+        return None, f"{device}: {exc.strerror}"
+    try:
+        os.write(fd, int(limit_us).to_bytes(4, "little", signed=True))
+    except OSError as exc:
+        os.close(fd)
+        return None, f"{device}: write refused: {exc.strerror}"
+    return fd, ""
+
+
 def try_sched_fifo(priority: int) -> str:
     """Ask for SCHED_FIFO for the calling thread; returns '' or why it was not granted."""
     if priority <= 0:

@@ -2,14 +2,23 @@
 
 from __future__ import annotations
 
+import os
 import socket
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from pchps_daemon.runtime.scheduler import LoopStats, PeriodicThread, PhaseLock, Ring, thread_cpu_seconds
+from pchps_daemon.runtime.scheduler import (
+    LoopStats,
+    PeriodicThread,
+    PhaseLock,
+    Ring,
+    hold_cpu_wakeup_latency,
+    thread_cpu_seconds,
+)
 
 
 @pytest.mark.parametrize("n", [0, 3, 8, 9, 20, 21])
@@ -289,3 +298,45 @@ def test_a_loop_without_a_descriptor_runs_on_its_timer() -> None:
     loop.stop()
     assert loop.error is None and len(stamps) > 10 and "no descriptor" in loop.trigger_note
     assert loop.stats.frame_triggered == 0
+
+
+def test_cpu_wakeup_latency_request_is_written_and_released(tmp_path: Path) -> None:
+    dev = tmp_path / "cpu_dma_latency"
+    dev.write_bytes(b"")
+    fd, note = hold_cpu_wakeup_latency(0, str(dev))
+    assert fd is not None and note == ""
+    assert dev.read_bytes() == (0).to_bytes(4, "little")  # the kernel's PM QoS interface: one s32 in us
+    os.close(fd)
+    fd, note = hold_cpu_wakeup_latency(25, str(dev))
+    assert fd is not None and dev.read_bytes()[:4] == (25).to_bytes(4, "little")
+    os.close(fd)
+    assert hold_cpu_wakeup_latency(-1, str(dev)) == (None, "not requested")
+    fd, note = hold_cpu_wakeup_latency(0, str(tmp_path / "missing"))
+    assert fd is None and "No such file" in note  # a kernel or container without it: said, not raised
+
+
+def test_the_daemon_holds_the_request_only_while_it_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from pchps_daemon.runtime import daemon as daemon_mod
+    from pchps_daemon.runtime.simulated import for_virtual_bus, virtual_channel
+    from pchps_daemon.settings import DaemonConfig
+
+    dev = tmp_path / "cpu_dma_latency"
+    dev.write_bytes(b"")
+    held: list[int] = []
+
+    def fake_hold(limit_us: int) -> tuple[int | None, str]:
+        fd, note = hold_cpu_wakeup_latency(limit_us, str(dev))
+        if fd is not None:
+            held.append(fd)
+        return fd, note
+
+    monkeypatch.setattr(daemon_mod, "hold_cpu_wakeup_latency", fake_hold)
+    d = daemon_mod.Daemon(for_virtual_bus(DaemonConfig(), virtual_channel()))
+    d.start()
+    try:
+        assert held and d.loop_health()["cpu_wakeup_latency"] == "held at 0 us"
+        os.fstat(held[0])  # open while the daemon runs
+    finally:
+        d.close()
+    with pytest.raises(OSError):
+        os.fstat(held[0])  # closed with the daemon: the request ends
