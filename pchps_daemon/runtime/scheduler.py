@@ -507,7 +507,7 @@ class PeriodicThread:
         deadline = self.started_ns + period
         stats = self.stats
         phase, ref = self.phase, self.phase_ref
-        tfd = timer.fd
+        timer_event = (timer.fd, select.POLLIN)  # what poll() reports when the deadline passed
         while not self._stop.is_set():
             window_open = deadline - period  # a frame from before this belongs to the previous slot
             timer.arm(deadline)
@@ -519,7 +519,7 @@ class PeriodicThread:
             while True:
                 events = wait(guard_ms)
                 woke = mono()
-                if woke >= deadline or any(f == tfd for f, _ in events):
+                if woke >= deadline or timer_event in events:
                     break
                 if not events:
                     continue
