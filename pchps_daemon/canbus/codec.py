@@ -281,13 +281,12 @@ def _crc_lines(seed: int, length: int, src: str, indent: str) -> list[str]:
 
 
 def _encoder_source(layout: _Layout, kinds: Mapping[str, int]) -> str:
+    """``pack_args(counter, v0, ...)`` (values in signal order: the loop's hot path, no mapping built per
+    frame) and ``pack(values, counter)`` (by name, checked for missing and unknown signals) on top of it."""
     specs = list(layout.specs.values())
     i4, i8 = " " * 4, " " * 8
-    lines = ["def pack(values, counter):", f"{i4}try:"]
-    lines += [f"{i8}v{i} = values[{s.name!r}]" for i, s in enumerate(specs)]
-    lines += [f"{i4}except KeyError:", f"{i8}_missing(layout, values)"]
-    lines += [f"{i4}if len(values) != {len(specs)}:", f"{i8}_unknown(layout, values)"]
-    lines.append(f"{i4}try:")
+    args = "".join(f", v{i}" for i in range(len(specs)))
+    lines = [f"def pack_args(counter{args}):", f"{i4}try:"]
     for i, s in enumerate(specs):
         lines += [
             f"{i8}if not {s.minimum!r} <= v{i} <= {s.maximum!r}:",
@@ -305,6 +304,11 @@ def _encoder_source(layout: _Layout, kinds: Mapping[str, int]) -> str:
         lines.append(f"{i4}return (acc | crc).to_bytes({layout.length}, 'little')")
     else:
         lines.append(f"{i4}return acc.to_bytes({layout.length}, 'little')")
+    lines += ["", "def pack(values, counter):", f"{i4}try:"]
+    lines += [f"{i8}v{i} = values[{s.name!r}]" for i, s in enumerate(specs)]
+    lines += [f"{i4}except KeyError:", f"{i8}_missing(layout, values)"]
+    lines += [f"{i4}if len(values) != {len(specs)}:", f"{i8}_unknown(layout, values)"]
+    lines.append(f"{i4}return pack_args(counter{args})")
     return "\n".join(lines) + "\n"
 
 
@@ -353,6 +357,7 @@ class _Layout:
         "name",
         "names",
         "pack",
+        "pack_args",
         "protected",
         "seed",
         "source",
@@ -361,6 +366,7 @@ class _Layout:
     )
 
     pack: Callable[[Mapping[str, Any], int], bytes]
+    pack_args: Callable[..., bytes]
     unpack: Callable[[bytes | bytearray], dict[str, float | int]]
 
     def __init__(self, message: Message) -> None:
@@ -414,6 +420,7 @@ class _Layout:
         }
         exec(compile(self.source, f"<pchps codec {self.name}>", "exec"), namespace)
         self.pack = namespace["pack"]
+        self.pack_args = namespace["pack_args"]
         self.unpack = namespace["unpack"]
 
 
@@ -451,6 +458,18 @@ class FrameEncoder:
     def encode_into(self, values: Mapping[str, float | int]) -> bytes:
         """As :meth:`encode`, from a mapping the caller may reuse (no kwargs dict per call)."""
         data = self._layout.pack(values, self._counter)
+        self._counter = (self._counter + 1) & e2e.COUNTER_MASK
+        return data
+
+    @property
+    def signal_order(self) -> tuple[str, ...]:
+        """The order :meth:`encode_args` takes the values in (the DBC's, CRC and counter left out)."""
+        return tuple(self._layout.specs)
+
+    def encode_args(self, *values: float | int) -> bytes:
+        """As :meth:`encode`, values by position in :attr:`signal_order` (the control loop's hot path: a
+        caller checks the order once, at start-up, then builds no mapping per frame)."""
+        data = self._layout.pack_args(self._counter, *values)
         self._counter = (self._counter + 1) & e2e.COUNTER_MASK
         return data
 

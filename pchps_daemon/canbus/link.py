@@ -15,14 +15,16 @@ generated decode and a few attribute stores.
 from __future__ import annotations
 
 import math
+import select
 import time
 from collections.abc import Callable
+from typing import Literal
 
 import can
 
 from ..core.feedback import Command, Measurements
 from ..core.model import DriveState
-from .codec import Codec, FrameError
+from .codec import Codec, DbcError, FrameError
 from .rawio import CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_RTR_FLAG, frame_io
 
 # frame name -> source name in Measurements.age
@@ -43,6 +45,9 @@ _CAN_ERR_RESTARTED = 0x100
 _CAN_ERR_CRTL_PASSIVE = 0x10 | 0x20  # RX / TX error-passive
 _CAN_ERR_CRTL_ACTIVE = 0x40  # back to error-active
 _DRIVE_STATES = {int(s): s for s in DriveState}
+_SERVO_ORDER = ("Enable", "QuickStop", "FaultReset", "SpeedSetpoint")
+_VALVE_ORDER = ("Sol1DT", "Sol2DT", "Sol3DT", "Sol4DT")
+_STATUS_ORDER = ("Stage", "State", "ActiveFault", "FaultCount", "LoopOverruns")
 
 
 class _Source:
@@ -83,11 +88,10 @@ class DaemonLink:
         self._id_servo = codec.frame_ids["ServoCommand"]
         self._id_valve = codec.frame_ids["ValveCommand"]
         self._id_status = codec.frame_ids["DaemonStatus"]
-        # reused value mappings: no kwargs dict per frame
-        self._servo_v: dict[str, float | int] = {"Enable": 0, "QuickStop": 0, "FaultReset": 0, "SpeedSetpoint": 0.0}
-        self._valve_v: dict[str, float | int] = {"Sol1DT": 0, "Sol2DT": 0, "Sol3DT": 0, "Sol4DT": 0}
-        self._status_v: dict[str, float | int] = {"Stage": 0, "State": 0, "ActiveFault": 0, "FaultCount": 0,
-                                                  "LoopOverruns": 0}
+        # values go to the encoders by position (no mapping per frame): the order is checked here, once
+        for enc, order in ((self._servo, _SERVO_ORDER), (self._valve, _VALVE_ORDER), (self._status, _STATUS_ORDER)):
+            if enc.signal_order != order:
+                raise DbcError(f"{enc.name}: signals {enc.signal_order}, the daemon sends {order}")
         self.valve_period = max(1, codec.cycle_ms["ValveCommand"])
         self.status_period = max(1, codec.cycle_ms["DaemonStatus"])
         self.sent = 0
@@ -95,6 +99,7 @@ class DaemonLink:
         self._sol_sent: tuple[bool, bool, bool, bool] | None = None
         self._bus_off = False
         self._bus_error_since: float | None = None
+        self._waiting: Callable[[int], list[tuple[int, int]]] | Literal[False] | None = None
 
     @property
     def receive_ids(self) -> list[int]:
@@ -103,6 +108,22 @@ class DaemonLink:
     def fileno(self) -> int:
         """The bus descriptor the loop may wait on (-1: none, e.g. python-can's in-process virtual bus)."""
         return self.io.fileno()
+
+    def poll_if_waiting(self, now: float) -> int:
+        """:meth:`poll`, after a zero-timeout check that a frame waits at all (where the bus has a descriptor).
+
+        For a drain that usually finds nothing: poll(2) with no timeout costs a third of the failed
+        non-blocking read (EAGAIN, raised and caught in Python) it saves."""
+        if self._waiting is None:
+            fd = self.io.fileno()
+            self._waiting = False
+            if fd >= 0:
+                p = select.poll()
+                p.register(fd, select.POLLIN)
+                self._waiting = p.poll
+        if self._waiting and not self._waiting(0):
+            return 0
+        return self.poll(now)
 
     def _reject(self, why: str) -> None:
         key = why.split(":")[0]
@@ -257,20 +278,15 @@ class DaemonLink:
 
     def send_command(self, cmd: Command, cycle: int, now: float) -> None:
         rpm = round(cmd.speed_rps * 60.0, 2) if math.isfinite(cmd.speed_rps) else 0.0  # min/max pass NaN through
-        v = self._servo_v
-        v["Enable"], v["QuickStop"], v["FaultReset"] = int(cmd.enable), int(cmd.quick_stop), int(cmd.fault_reset)
-        v["SpeedSetpoint"] = max(-4000.0, min(4000.0, rpm))
-        self._send(self._id_servo, self._servo.encode_into(v), now)
+        rpm = -4000.0 if rpm < -4000.0 else 4000.0 if rpm > 4000.0 else rpm
+        self._send(self._id_servo, self._servo.encode_args(int(cmd.enable), int(cmd.quick_stop),
+                                                           int(cmd.fault_reset), rpm), now)
         s = cmd.sol
         if cycle % self.valve_period == 0 or s != self._sol_sent:  # cyclic, and at once on every change
             self._sol_sent = s
-            w = self._valve_v
-            w["Sol1DT"], w["Sol2DT"], w["Sol3DT"], w["Sol4DT"] = int(s[0]), int(s[1]), int(s[2]), int(s[3])
-            self._send(self._id_valve, self._valve.encode_into(w), now)
+            self._send(self._id_valve, self._valve.encode_args(int(s[0]), int(s[1]), int(s[2]), int(s[3])), now)
 
     def send_status(self, stage: int, state: int, fault: int, fault_count: int, overruns: int,
                     now: float) -> None:
-        v = self._status_v
-        v["Stage"], v["State"], v["ActiveFault"] = stage, state, fault
-        v["FaultCount"], v["LoopOverruns"] = min(fault_count, 255), min(overruns, 255)
-        self._send(self._id_status, self._status.encode_into(v), now)
+        self._send(self._id_status, self._status.encode_args(stage, state, fault, min(fault_count, 255),
+                                                             min(overruns, 255)), now)

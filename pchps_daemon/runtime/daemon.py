@@ -138,7 +138,7 @@ class Daemon:
         # cost a fraction of what a wake-up of their own would; stamped with the next slot's time, they
         # count as that cycle's frames (age 0), as they would had they been drained then.
         if self._trailing_drain:
-            link.poll(now + self._period_s)
+            link.poll_if_waiting(now + self._period_s)
 
     # -- lifecycle ----------------------------------------------------------------------------------
     def _log_faults(self) -> None:

@@ -54,6 +54,22 @@ def test_round_trip_and_agreement_with_cantools(name: str, data: st.DataObject) 
 
 
 @pytest.mark.parametrize("name", NAMES)
+@settings(max_examples=40, deadline=None)
+@given(data=st.data())
+def test_positional_encoding_is_the_named_encoding(name: str, data: st.DataObject) -> None:
+    """The loop's encode_args (values by position) gives the bytes encode (by name) gives, counter included."""
+    values = data.draw(_values(name))
+    by_name, by_pos = CODEC.encoder(name), CODEC.encoder(name)
+    assert set(by_pos.signal_order) == set(values)
+    for _ in range(2):  # and both advance the counter alike
+        assert by_pos.encode_args(*(values[s] for s in by_pos.signal_order)) == by_name.encode(**values)
+    bad = next(iter(by_pos.signal_order))
+    with pytest.raises(FrameError):  # the same range check
+        by_pos.encode_args(*(1e12 if s == bad else values[s] for s in by_pos.signal_order))
+    assert by_pos.counter == by_name.counter  # a refused frame does not advance it
+
+
+@pytest.mark.parametrize("name", NAMES)
 def test_corruption_is_refused(name: str) -> None:
     fid = CODEC.frame_ids[name]
     values = {sig: spec.raw_min * spec.scale + spec.offset for sig, spec in CODEC.signals(name).items()}

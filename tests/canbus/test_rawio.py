@@ -136,3 +136,37 @@ def test_socketpair_raw_path_equals_its_message_path() -> None:
         tx.shutdown()
     assert rx.read_frame() is None and rx.peer_closed
     rx.shutdown()
+
+
+def test_link_drains_only_when_a_frame_waits_and_stops_at_the_position_frame() -> None:
+    from pchps_daemon.canbus.codec import Codec
+    from pchps_daemon.canbus.link import FEEDBACK_SOURCES, DaemonLink
+    from pchps_daemon.core.feedback import Measurements
+
+    codec = Codec()
+    a, b = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    rx, tx = SocketPairBus(a, [codec.frame_ids[n] for n in FEEDBACK_SOURCES]), SocketPairBus(b)
+    link = DaemonLink(rx, codec, Measurements())
+    reads = 0
+    real_read = rx.read_frame
+
+    def counting_read() -> rawio.RawFrame | None:
+        nonlocal reads
+        reads += 1
+        return real_read()
+
+    link.io = type("Counting", (), {"read_frame": staticmethod(counting_read), "fileno": rx.fileno,
+                                    "write_frame": rx.write_frame})()
+    try:
+        assert link.poll_if_waiting(0.0) == 0 and reads == 0  # nothing waits: not even one failed read
+        pos, p1 = codec.encoder("PositionFeedback"), codec.encoder("PressureP1Feedback")
+        tx.write_frame(codec.frame_ids["PressureP1Feedback"], p1.encode(Pressure=5.0, SensorError=0))
+        tx.write_frame(codec.frame_ids["PositionFeedback"], pos.encode(Position=250.0, SensorError=0, OutOfRange=0))
+        tx.write_frame(codec.frame_ids["PressureP1Feedback"], p1.encode(Pressure=6.0, SensorError=0))
+        assert link.poll(0.0, until_position=True) == 2 and link.m.y == pytest.approx(0.25)
+        assert link.position_rx_ns and link.position_arrival_ns  # stamped: latency and phase reference
+        assert link.m.p1 == pytest.approx(5e6)  # the frame behind the position frame still waits ...
+        assert link.poll_if_waiting(0.0) == 1 and link.m.p1 == pytest.approx(6e6)  # ... for the next drain
+    finally:
+        tx.shutdown()
+        rx.shutdown()
