@@ -54,9 +54,15 @@ def format_status(s: dict[str, Any]) -> str:
     lines.append(f"loop      {loop.get('cycles', '?')} cycles, lost {loop.get('lost_cycles', '?')}, overruns "
                  f"{loop.get('overruns', '?')}, lateness p50 {late.get('p50', '?')} us p99 {late.get('p99', '?')} us")
     lat = loop.get("latency_us") or {}
-    extra = [f"frame->command p99 {lat['p99']} us" if lat.get("p99") is not None else "",
+    comp = loop.get("compute_us") or {}
+    cycles, by_frame = loop.get("cycles"), loop.get("frame_triggered")
+    wake = str(loop.get("cpu_wakeup_latency") or "")
+    extra = [f"compute p99 {comp['p99']} us" if comp.get("p99") is not None else "",
+             f"frame->command p99 {lat['p99']} us" if lat.get("p99") is not None else "",
+             f"{100 * by_frame / cycles:.0f} % started by the frame" if cycles and by_frame is not None else "",
              f"cpu {loop['cpu_percent']} %" if loop.get("cpu_percent") is not None else "",
-             str(loop.get("scheduling") or "")]
+             str(loop.get("scheduling") or ""),
+             f"cpu wake-up latency {wake}" if wake and not wake.startswith("held") else ""]
     if any(extra):
         lines.append("          " + ", ".join(e for e in extra if e))
     lines.append(f"cycles    {s.get('cycles_done', 0)} done, frames rejected {s.get('frames_rejected', 0)}"

@@ -249,3 +249,19 @@ def test_record_a_whole_cycle_and_plot_it(cli: Cli, tmp_path: Path) -> None:
     assert rc == 0 and (tmp_path / "cycle.png").exists()
     rc, out, _ = cli("cycle", "start", "--wait", "--condition", "1")
     assert rc == 0 and "cycle done" in out
+
+
+def test_status_view_shows_loop_health() -> None:
+    from pchps_daemon.cli.common import format_status
+
+    loop = {"cycles": 1000, "lost_cycles": 2, "overruns": 0, "frame_triggered": 990,
+            "lateness_us": {"p50": 7.0, "p99": 26.0}, "compute_us": {"p50": 46.0, "p99": 124.6},
+            "latency_us": {"p99": 132.3}, "cpu_percent": 7.6, "scheduling": "SCHED_FIFO 80",
+            "cpu_wakeup_latency": "/dev/cpu_dma_latency: Permission denied"}
+    text = format_status({"stage": "idle", "state": "ready", "loop": loop})
+    assert "1000 cycles, lost 2" in text and "lateness p50 7.0 us p99 26.0 us" in text
+    assert "compute p99 124.6 us" in text and "frame->command p99 132.3 us" in text
+    assert "99 % started by the frame" in text
+    assert "cpu wake-up latency /dev/cpu_dma_latency: Permission denied" in text  # said when not held
+    loop["cpu_wakeup_latency"] = "held at 0 us"
+    assert "wake-up latency" not in format_status({"loop": loop})  # the normal case adds no noise
