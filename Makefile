@@ -36,6 +36,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/controller_step.py
 	$(BIN)/python bench/fault_table.py
 	$(BIN)/python bench/ipc_flood.py --seconds 4
+	$(BIN)/python bench/loop_floor.py --seconds 20 --work-us 50
 
 lint: $(STAMP)
 	$(BIN)/ruff check pchps_daemon tests tools bench
