@@ -156,6 +156,10 @@ class Daemon:
     def pump(self, slot_s: float) -> int:
         link = self.link
         link.poll(slot_s, until_position=True)  # what follows the position frame: the cycle's own drain
+        return self.pending()
+
+    def pending(self) -> int:
+        link = self.link
         if link.position_rx_ns:  # a valid position frame waits for this cycle
             return link.position_arrival_ns or link.position_rx_ns
         return 0

@@ -138,6 +138,10 @@ class FrameTrigger(Protocol):
         """Drain waiting frames into the cycle of the slot ``slot_s``: the arrival time (monotonic ns) of a
         new valid reference frame among them, else 0."""
 
+    def pending(self) -> int:
+        """Arrival time of a reference frame already drained (by the last cycle) and not yet used, else 0.
+        No I/O: the socket is empty then, so no poll() would report it."""
+
 
 CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
 
@@ -495,7 +499,7 @@ class PeriodicThread:
 
     def _run_triggered(self, timer: DeadlineTimer, bus_fd: int) -> None:
         assert self.trigger is not None
-        pump = self.trigger.pump
+        pump, pending = self.trigger.pump, self.trigger.pending
         period = self.period_ns
         mono = time.monotonic_ns
         cpu = time.thread_time_ns
@@ -516,7 +520,11 @@ class PeriodicThread:
             busy = busy_cpu = 0
             frame_at = 0
             slot_s = deadline / 1e9
-            while True:
+            early = pending()
+            if early > window_open:  # the last cycle's trailing drain already took this slot's frame
+                frame_at, woke = early, mono()
+                c0 = cpu()
+            while not frame_at:
                 events = wait(guard_ms)
                 woke = mono()
                 if woke >= deadline or timer_event in events:

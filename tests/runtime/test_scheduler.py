@@ -227,6 +227,9 @@ class _SocketTrigger:
             got = self.newest = int.from_bytes(raw, "little")
         return got
 
+    def pending(self) -> int:
+        return 0
+
     def send(self) -> None:
         self.tx.send(time.monotonic_ns().to_bytes(8, "little"))
 
@@ -283,6 +286,36 @@ def test_frame_triggered_loop_runs_on_the_frame_and_falls_back_to_the_deadline()
     trig.rx.close()
 
 
+def test_a_frame_already_drained_starts_the_cycle_without_a_wake_up() -> None:
+    """A reference frame the previous cycle's trailing drain took leaves the socket empty: the loop must
+    still start the next cycle on it, not sleep to the guard deadline."""
+    period = 0.02
+    trig = _SocketTrigger()
+    held: list[int] = []
+    trig.pending = lambda: held[0] if held else 0  # type: ignore[method-assign]
+    calls: list[int] = []
+
+    def body(now: float) -> None:
+        calls.append(time.monotonic_ns())
+        held.clear()
+        if len(calls) == 3:  # this cycle "drains" the next slot's frame: it arrives now, after this deadline
+            held.append(time.monotonic_ns())
+
+    loop = PeriodicThread("t", period, body, trigger=trig)
+    loop.start()
+    try:
+        deadline = time.monotonic() + 10.0
+        while len(calls) < 6 and time.monotonic() < deadline:
+            time.sleep(0.005)
+    finally:
+        loop.stop()
+        trig.tx.close()
+        trig.rx.close()
+    assert loop.error is None and loop.stats.frame_triggered == 1  # the held frame, no socket event
+    gap = (calls[3] - calls[2]) / 1e9
+    assert gap < period / 2, gap  # right after the cycle that took it, not a whole period later
+
+
 def test_a_loop_without_a_descriptor_runs_on_its_timer() -> None:
     class NoFd:
         def fileno(self) -> int:
@@ -290,6 +323,9 @@ def test_a_loop_without_a_descriptor_runs_on_its_timer() -> None:
 
         def pump(self, slot_s: float) -> int:
             raise AssertionError("never drained by the loop itself")
+
+        def pending(self) -> int:
+            raise AssertionError("never asked")
 
     stamps: list[float] = []
     loop = PeriodicThread("t", 0.002, stamps.append, trigger=NoFd())
