@@ -133,10 +133,20 @@ class DaemonLink:
 
     # -- receive ------------------------------------------------------------------------------------
     def poll(self, now: float, until_position: bool = False) -> int:
-        """Drain every pending frame (or up to the first valid position frame); returns how many were valid."""
+        """Drain the frames that were waiting when the drain began (or up to the first valid position frame);
+        returns how many were valid.
+
+        Bounded by arrival: a frame stamped after the drain began is taken and ends the drain. Without the
+        bound a drain that started in the middle of a node's burst races the sender frame by frame and
+        lasts as long as the burst does (in the bench: the cycles in which the valve status came along
+        were most of the slowest 1 %); what arrives later waits for the next drain. Frames without a stamp
+        (0.0), or with one from another clock (not within a second after the start), count as waiting."""
         n = 0
         read, handlers, age = self.io.read_frame, self._handlers, self.m.age
-        while True:
+        began = time.time()
+        ends = began + 1.0
+        stamp = 0.0
+        while not began < stamp < ends:
             try:
                 frame = read()
             except (can.CanError, OSError, ValueError) as exc:

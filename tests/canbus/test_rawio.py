@@ -170,3 +170,41 @@ def test_link_drains_only_when_a_frame_waits_and_stops_at_the_position_frame() -
     finally:
         tx.shutdown()
         rx.shutdown()
+
+
+def test_a_drain_takes_what_was_waiting_and_stops_at_a_frame_that_came_during_it() -> None:
+    """A drain never races a sender frame by frame: a frame stamped after the drain began ends it."""
+    from pchps_daemon.canbus.codec import Codec
+    from pchps_daemon.canbus.link import DaemonLink
+    from pchps_daemon.core.feedback import Measurements
+
+    codec = Codec()
+    p1 = codec.encoder("PressureP1Feedback")
+    fid = codec.frame_ids["PressureP1Feedback"]
+    now = time.time()
+    queue = [(fid, p1.encode(Pressure=1.0, SensorError=0), now - 0.5),  # waiting before the drain
+             (fid, p1.encode(Pressure=2.0, SensorError=0), 0.0),  # no stamp: counts as waiting
+             (fid, p1.encode(Pressure=3.0, SensorError=0), now + 0.2),  # came during the drain: taken, ends it
+             (fid, p1.encode(Pressure=4.0, SensorError=0), now + 0.3),  # left for the next drain
+             (fid, p1.encode(Pressure=5.0, SensorError=0), now + 5000.0)]  # another clock: counts as waiting
+
+    class Scripted:
+        def read_frame(self) -> rawio.RawFrame | None:
+            return queue.pop(0) if queue else None
+
+        def write_frame(self, can_id: int, data: bytes) -> None:
+            raise AssertionError("not sending")
+
+        def fileno(self) -> int:
+            return -1
+
+    link = DaemonLink(can.Bus(interface="virtual", channel=f"drain-{time.monotonic_ns()}", ignore_config=True),
+                      codec, Measurements())
+    link.io = Scripted()
+    try:
+        assert link.poll(0.0) == 3 and link.m.p1 == pytest.approx(3e6)
+        assert len(queue) == 2
+        time.sleep(0.35)  # the next drain begins after the 4th frame's stamp: it is waiting now
+        assert link.poll(0.0) == 2 and link.m.p1 == pytest.approx(5e6) and not queue
+    finally:
+        link.bus.shutdown()
