@@ -18,7 +18,6 @@ import math
 import select
 import time
 from collections.abc import Callable
-from typing import Literal
 
 import can
 
@@ -80,7 +79,6 @@ class DaemonLink:
         self.last_reject = ""
         self.received = 0
         self.position_rx_ns = 0  # monotonic drain time of the newest position frame; the loop clears it
-        self.position_stamp = 0.0  # its host receive time (wall clock, as python-can stamps frames; 0: none)
         self.position_arrival_ns = 0  # that stamp on the monotonic clock (0: no usable stamp)
         self._servo = codec.encoder("ServoCommand")
         self._valve = codec.encoder("ValveCommand")
@@ -99,7 +97,12 @@ class DaemonLink:
         self._sol_sent: tuple[bool, bool, bool, bool] | None = None
         self._bus_off = False
         self._bus_error_since: float | None = None
-        self._waiting: Callable[[int], list[tuple[int, int]]] | Literal[False] | None = None
+        fd = self.io.fileno()
+        self._waiting: Callable[[int], list[tuple[int, int]]] | None = None  # zero-timeout readiness check
+        if fd >= 0:
+            ready = select.poll()
+            ready.register(fd, select.POLLIN)
+            self._waiting = ready.poll
 
     @property
     def receive_ids(self) -> list[int]:
@@ -114,14 +117,7 @@ class DaemonLink:
 
         For a drain that usually finds nothing: poll(2) with no timeout costs a third of the failed
         non-blocking read (EAGAIN, raised and caught in Python) it saves."""
-        if self._waiting is None:
-            fd = self.io.fileno()
-            self._waiting = False
-            if fd >= 0:
-                p = select.poll()
-                p.register(fd, select.POLLIN)
-                self._waiting = p.poll
-        if self._waiting and not self._waiting(0):
+        if self._waiting is not None and not self._waiting(0):
             return 0
         return self.poll(now)
 
@@ -190,7 +186,6 @@ class DaemonLink:
         """Arrival time of a position frame: the latency figure and the loop's phase reference."""
         out = time.monotonic_ns()
         self.position_rx_ns = out
-        self.position_stamp = stamp
         arrival = 0
         if stamp:  # wall-clock stamp (SocketCAN: the kernel; bench transports: the sender) -> monotonic
             arrival = round(stamp * 1e9) - (time.time_ns() - out)

@@ -53,12 +53,6 @@ class FrameIO(Protocol):
         """A descriptor that polls readable when a frame waits; -1 when the bus has none."""
 
 
-def parse_can_frame(cf: bytes) -> tuple[int, bytes]:
-    """(can_id with flags, data) of a received ``struct can_frame`` / ``canfd_frame``."""
-    can_id, length = _CAN_FRAME.unpack_from(cf)[:2]
-    return can_id, bytes(cf[8:8 + length])
-
-
 def message_to_raw(msg: can.Message) -> RawFrame:
     """The raw form of a python-can Message (flags in the identifier, as SocketCAN has them)."""
     cid = msg.arbitration_id

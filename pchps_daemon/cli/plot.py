@@ -12,8 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.model import Stage
-from ..evaluation.cycle_report import STAGE_COLORS
+from ..evaluation.cycle_report import save_figure, shade_stages
 from .record import read_rows
 
 NAME = "plot"
@@ -57,29 +56,9 @@ def plot_recording(fields: list[str], rows: np.ndarray, path: str | Path, title:
     ax4.set_ylabel("pump (rpm)")
     ax4.set_xlabel("time (s)")
     ax4.legend(loc="best")
-    stage = col["stage"].astype(int)
-    edges = np.flatnonzero(np.diff(stage)) + 1
-    starts = np.concatenate(([0], edges))
-    ends = np.concatenate((edges, [len(stage) - 1]))
-    for a, b in zip(starts, ends, strict=True):
-        try:
-            st = Stage(int(stage[a]))
-        except ValueError:
-            continue
-        color = STAGE_COLORS.get(st)
-        if color is None:
-            continue
-        for ax in axes:
-            ax.axvspan(t[a], t[b], color=color, alpha=0.6, lw=0)
-        ax1.text((t[a] + t[b]) / 2, 0.02, st.name.lower().replace("_", "-"), transform=ax1.get_xaxis_transform(),
-                 ha="center", va="bottom", fontsize=8)
+    shade_stages(axes, t, col["stage"].astype(int))
     fig.suptitle(title or "pchps recording")
-    fig.tight_layout()
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    return p
+    return save_figure(fig, path)
 
 
 def execute(args: argparse.Namespace) -> int:

@@ -91,19 +91,35 @@ def plot_cycle(rows: np.ndarray, path: str | Path, title: str = "press cycle") -
     ax3.set_ylabel("pressure (MPa)")
     ax3.set_xlabel("time (s)")
     ax3.legend(loc="best")
+    shade_stages((ax1, ax2, ax3), t, stage)
+    fig.suptitle(title)
+    return save_figure(fig, path)
+
+
+def shade_stages(axes: Any, t: np.ndarray, stage: np.ndarray) -> None:
+    """Shade each stage's time span on every axis and name it at the bottom of the first; stage numbers
+    this build does not know (a recording from another version) are left unshaded."""
     edges = np.flatnonzero(np.diff(stage)) + 1
     starts = np.concatenate(([0], edges))
     ends = np.concatenate((edges, [len(stage) - 1]))
     for a, b in zip(starts, ends, strict=True):
-        st = Stage(int(stage[a]))
+        try:
+            st = Stage(int(stage[a]))
+        except ValueError:
+            continue
         color = STAGE_COLORS.get(st)
         if color is None:
             continue
-        for ax in (ax1, ax2, ax3):
+        for ax in axes:
             ax.axvspan(t[a], t[b], color=color, alpha=0.6, lw=0)
-        ax1.text((t[a] + t[b]) / 2, 0.02, st.name.lower().replace("_", "-"), transform=ax1.get_xaxis_transform(),
-                 ha="center", va="bottom", fontsize=8)
-    fig.suptitle(title)
+        axes[0].text((t[a] + t[b]) / 2, 0.02, st.name.lower().replace("_", "-"),
+                     transform=axes[0].get_xaxis_transform(), ha="center", va="bottom", fontsize=8)
+
+
+def save_figure(fig: Any, path: str | Path) -> Path:
+    """Lay out, write as PNG (creating the directory), close; the written path."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)

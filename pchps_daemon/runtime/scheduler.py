@@ -290,6 +290,16 @@ class LoopStats:
         if compute_ns > self.max_compute_ns:
             self.max_compute_ns = compute_ns
 
+    def skip_missed(self, woke_ns: int, deadline_ns: int) -> int:
+        """The deadline to run now: whole periods that passed before the wake-up are skipped and counted
+        (never caught up in a burst, which would send stale commands)."""
+        missed = (woke_ns - deadline_ns) // self.period_ns
+        if missed > 0:
+            self.lost_cycles += int(missed)
+            self.lost_events += 1
+            deadline_ns += missed * self.period_ns
+        return deadline_ns
+
     def summary(self, last: int | None = None) -> dict[str, object]:
         """Counters over the whole run; percentiles over the newest ``last`` cycles (None: the ring)."""
         late = _newest(self.lateness_ns, self.n, last) / 1e3
@@ -483,13 +493,9 @@ class PeriodicThread:
             sleep_until(deadline, ts)
             woke = mono()
             c0 = cpu()
+            if woke - deadline > period:
+                deadline = stats.skip_missed(woke, deadline)
             late = woke - deadline
-            if late > period:  # missed whole cycles: skip them, count them
-                missed = late // period
-                stats.lost_cycles += int(missed)
-                stats.lost_events += 1
-                deadline += missed * period
-                late = woke - deadline
             self.body(deadline / 1e9)
             stats.add(late, mono() - woke, cpu() - c0)
             self.progress += 1
@@ -549,14 +555,10 @@ class PeriodicThread:
                 stats.frame_triggered += 1
             else:
                 timer.clear()
-                late = woke - deadline
-                if late > period:  # missed whole cycles: skip them, count them
-                    missed = late // period
-                    stats.lost_cycles += int(missed)
-                    stats.lost_events += 1
-                    deadline += missed * period
-                    late = woke - deadline
+                if woke - deadline > period:
+                    deadline = stats.skip_missed(woke, deadline)
                     slot_s = deadline / 1e9
+                late = woke - deadline
                 c0 = cpu()
             self.body(slot_s)
             end = mono()

@@ -44,6 +44,15 @@ def test_loop_stats_counts_and_windows() -> None:
     assert st.summary(4)["lateness_us"]["p50"] == pytest.approx(37.5)  # type: ignore[index]
 
 
+def test_missed_periods_are_skipped_on_the_grid_and_counted() -> None:
+    st = LoopStats(0.001)
+    assert st.skip_missed(1_000_500, 1_000_000) == 1_000_000  # late, but inside its period: nothing lost
+    assert st.lost_cycles == 0 and st.lost_events == 0
+    # woke 3.4 periods after the deadline: three whole periods skipped, the next deadline still on the grid
+    assert st.skip_missed(1_000_000 + 3_400_000, 1_000_000) == 4_000_000
+    assert st.lost_cycles == 3 and st.lost_events == 1
+
+
 def _simulate_lock(n: int, arrival_phase_ns: int, jitter: np.ndarray, drift_ns_per_cycle: float = 0.0,
                    stop_after: int | None = None, margin_ns: int = 30_000, start_ns: int = 0) -> dict:
     """Deadlines driven only by PhaseLock corrections; reference frames every period with jitter."""
