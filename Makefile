@@ -37,6 +37,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/fault_table.py
 	$(BIN)/python bench/ipc_flood.py --seconds 4
 	$(BIN)/python bench/loop_floor.py --seconds 20 --work-us 50
+	$(BIN)/python bench/cycle_parts.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check pchps_daemon tests tools bench
