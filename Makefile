@@ -38,6 +38,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/ipc_flood.py --seconds 4
 	$(BIN)/python bench/loop_floor.py --seconds 20 --work-us 50
 	$(BIN)/python bench/cycle_parts.py
+	$(BIN)/pchps bench loop --seconds 30 --priority 80 --sections --no-cyclictest --json || echo "bench loop --sections: SCHED_FIFO not permitted here"
 
 lint: $(STAMP)
 	$(BIN)/ruff check pchps_daemon tests tools bench

@@ -21,6 +21,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="loop: PM QoS CPU wake-up latency limit the daemon holds (loop.cpu_latency_us; -1: none)")
     p.add_argument("--trigger", choices=("position", "deadline"), default="position",
                    help="loop: what starts a cycle (loop.trigger; default position: the frame, deadline as guard)")
+    p.add_argument("--sections", action="store_true",
+                   help="loop: time each part of the cycle and say how the slowest 1 %% of cycles differ "
+                        "(adds ~1 us per cycle)")
     p.add_argument("--no-reference", action="store_true",
                    help="plant: skip the solve_ivp reference comparison (needs SciPy, takes a few seconds)")
     p.add_argument("--condition", type=int, choices=(1, 2, 3, 4), default=None,
@@ -46,5 +49,6 @@ def execute(args: argparse.Namespace) -> int:
         print(f"pchps bench loop: --priority {args.priority} out of range; allowed 0..99", file=sys.stderr)
         return 2
     print(json.dumps(run_loop_bench(args.seconds, priority=args.priority, cyclictest=not args.no_cyclictest,
-                                    trigger=args.trigger, cpu_latency_us=args.cpu_latency_us), indent=2))
+                                    trigger=args.trigger, cpu_latency_us=args.cpu_latency_us,
+                                    sections=args.sections), indent=2))
     return 0

@@ -26,6 +26,11 @@ daemon runs press cycles back to back with AIRC in slow-down and hold:
 - ``latency_us``: the position frame's arrival on the host (its send time in the press process, as
   the socketpair transport stamps it; SocketCAN gives the kernel receive time) to the servo command
   frame handed to the kernel.
+- ``compute_p50_by_second``: the compute p50 of each whole second, min / median / max. The work per
+  cycle differs between press stages by about 10 us warm (``bench/cycle_parts.py``); a spread much
+  wider than that is the machine changing speed under the loop.
+- ``sections`` (only with ``--sections``): each part of the cycle timed, and how the slowest 1 % of
+  cycles differ from the rest (:mod:`.loop_sections`).
 - ``cpu_percent``: CPU of the daemon process (all threads) over the run, in % of one core;
   ``cpu_percent_loop_thread`` the loop thread alone (from /proc).
 - ``cyclictest_us``: Debian's cyclictest run *at the same time* (same period, same scheduling
@@ -59,6 +64,7 @@ from ..runtime.scheduler import LoopStats, PeriodicThread, Ring
 from ..settings import DaemonConfig
 from ..virtual_press.emulator import VirtualPress
 from ..virtual_press.settings import VirtualPressConfig
+from .loop_sections import SectionProbe, p50_by_second
 
 WARMUP_S = 1.0  # after READY: the phase lock needs 200 frames, then settles
 
@@ -184,7 +190,8 @@ def _pcts(a: np.ndarray, *qs: float) -> dict[str, float | None]:
 
 
 def run_loop_bench(seconds: float, *, priority: int = 0, period_s: float = 0.001,
-                   cyclictest: bool = True, trigger: str = "position", cpu_latency_us: int = 0) -> dict[str, Any]:
+                   cyclictest: bool = True, trigger: str = "position", cpu_latency_us: int = 0,
+                   sections: bool = False) -> dict[str, Any]:
     base = DaemonConfig()
     cfg = dataclasses.replace(base, loop=dataclasses.replace(base.loop, period_s=period_s, realtime_priority=priority,
                                                              trigger=trigger, cpu_latency_us=cpu_latency_us))
@@ -205,6 +212,9 @@ def run_loop_bench(seconds: float, *, priority: int = 0, period_s: float = 0.001
     window = cycles + round(5 / period_s)
     daemon.loop.stats = LoopStats(period_s, window=window)
     daemon.latency = Ring(window)
+    probe = SectionProbe(window) if sections else None
+    if probe is not None:
+        probe.attach(daemon)
     ct_path, ct_note = find_cyclictest() if cyclictest else (None, "not requested")
     result: dict[str, Any] = {}
     try:
@@ -214,6 +224,8 @@ def run_loop_bench(seconds: float, *, priority: int = 0, period_s: float = 0.001
             raise RuntimeError("virtual press process sent nothing within 20 s")
         daemon.start()
         if not daemon.wait_ready(10.0):
+            if not daemon.loop.alive:
+                raise RuntimeError(f"control loop died during start-up: {daemon.loop.error!r}")
             raise RuntimeError(f"virtual press process did not come up: missing {daemon.missing_sources()}")
         reset_by = time.monotonic() + 10.0
         while True:  # the start-up fault clears once the observer has settled on the first frames
@@ -272,6 +284,7 @@ def run_loop_bench(seconds: float, *, priority: int = 0, period_s: float = 0.001
             "drains_per_cycle": round((st.drains - drains0) / max(1, n1 - n0), 2),
             "lateness_us": _pcts(late, 50, 99, 99.9),
             "compute_us": _pcts(comp, 50, 99),
+            "compute_p50_by_second": p50_by_second(comp, round(1 / period_s)),
             "compute_cpu_us": _pcts(comp_cpu, 50, 99),
             "latency_us": _pcts(lat, 50, 99),
             "latency_samples": len(lat),
@@ -295,6 +308,8 @@ def run_loop_bench(seconds: float, *, priority: int = 0, period_s: float = 0.001
                              "steal_percent": (round(100 * (steal1[0] - steal0[0]) / max(1, steal1[1] - steal0[1]), 2)
                                                if steal0 and steal1 else None)},
         }
+        if probe is not None:
+            result["sections"] = probe.report(st.compute_ns, n0, n1, round(1 / period_s))
         result["cyclictest_note"] = ct_note
         if ct_proc is not None:
             try:

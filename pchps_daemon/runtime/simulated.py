@@ -67,10 +67,10 @@ class Lockstep:
 
     Has the face of :class:`PeriodicThread` that the daemon's status reads (stats, progress, alive)."""
 
-    def __init__(self, period_s: float, press: VirtualPress, daemon_cycle: Callable[[float], None]) -> None:
+    def __init__(self, period_s: float, press: VirtualPress, body: Callable[[float], None]) -> None:
         self.period_s = period_s
         self.press = press
-        self.daemon_cycle = daemon_cycle
+        self.body = body  # the daemon's cycle, named as PeriodicThread names it
         self.stats = LoopStats(period_s)
         self.sched_note = "lockstep (simulated clock)"
         self.error: BaseException | None = None
@@ -85,7 +85,7 @@ class Lockstep:
         for _ in range(n):
             t = self.t
             self.press.step(t)
-            self.daemon_cycle(t)
+            self.body(t)
             self.stats.add(0, 0)
             self.progress += 1
 

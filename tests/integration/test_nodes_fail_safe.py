@@ -20,7 +20,7 @@ def _silence_daemon_in(stage: Stage) -> SimulatedBench:
             break
     assert bench.daemon.core.seq.stage is stage
     ls.step(300)  # well inside the stage
-    ls.daemon_cycle = lambda t: None  # the daemon stops sending (a crash, a pulled cable)
+    ls.body = lambda t: None  # the daemon stops sending (a crash, a pulled cable)
     return bench
 
 

@@ -102,6 +102,16 @@ def test_loop_bench_runs_against_a_press_process() -> None:
     assert 0 < r["cpu_percent"] < 100
     assert r["phase_lock"]["locked"]
     assert r["cyclictest_us"] is None and r["lateness_p99_ratio"] is None
+    assert r["compute_p50_by_second"]["seconds"] >= 1 and "sections" not in r
+
+
+@pytest.mark.slow
+def test_loop_bench_sections_time_the_frame_triggered_cycle() -> None:
+    r = run_loop_bench(2.0, cyclictest=False, sections=True)
+    s = r["sections"]
+    assert s["cycles"] == r["cycles"] and s["slow_cycles"] >= 10
+    assert s["p50_us"]["pump"] > 0 and s["p50_us"]["core_step"] > 0  # the trigger's drain and the core, timed
+    assert r["frame_triggered_cycles"] > 0.9 * r["cycles"]
 
 
 def test_loop_health_is_strict_json_before_the_first_cycle() -> None:
