@@ -46,7 +46,7 @@ _SOL_OFF = (False, False, False, False)
 
 @dataclass(frozen=True, slots=True)
 class Request:
-    kind: str  # "start" | "stop" | "reset" | "jog" | "jog_renew" | "jog_stop" | "config"
+    kind: str  # "start" | "return" | "stop" | "reset" | "jog" | "jog_renew" | "jog_stop" | "config"
     condition: int | None = None
     data: object = None  # jog: sequencer.JogRequest; config: a validated DaemonConfig
 
@@ -122,6 +122,14 @@ class ControlCore:
                 else:
                     why = self._start_refused(req.condition, m) or self.seq.start_cycle(t, req.condition)
                     ok, msg = (why == ""), (why or "cycle started")
+            elif req.kind == "return":
+                if self.sup.level is not None:
+                    act = self.sup.active
+                    name = act.code.name.lower() if act else "?"
+                    ok, msg = False, f"return refused: fault latched ({name}); reset first"
+                else:
+                    why = self.seq.start_return(t, m.y)
+                    ok, msg = (why == ""), (why or "return stroke started")
             elif req.kind == "stop":
                 self.seq.stop(t, self._u)
                 msg = "stopping"
@@ -167,7 +175,7 @@ class ControlCore:
         y_fast_end = cy.slow_down_start_m - cy.brake_distance_m
         if m.y > y_fast_end:
             return (f"start refused: the slide is at {m.y * 1e3:.2f} mm, below the end of fast-down "
-                    f"({y_fast_end * 1e3:.1f} mm); jog it up first")
+                    f"({y_fast_end * 1e3:.1f} mm); return it to the top first (pchps cycle return) or jog it up")
         end = cy.slow_down_start_m + profile_for(cy, cond)[1]
         if not lim.soft_min_m <= end <= lim.soft_max_m:
             return (f"start refused: the cycle would end at {end * 1e3:.2f} mm, outside the soft limits "

@@ -71,6 +71,7 @@ TRANSITIONS: frozenset[tuple[Stage, Stage]] = frozenset({
     (Stage.FAST_UP, Stage.IDLE),
     (Stage.STOPPING, Stage.IDLE),
     (Stage.IDLE, Stage.JOG),
+    (Stage.IDLE, Stage.DECOMPRESS),  # return stroke: back to the top after a stroke was cut short
     *((s, Stage.STOPPING) for s in Stage if s not in (Stage.IDLE, Stage.STOPPING)),
     *((s, Stage.IDLE) for s in Stage if s is not Stage.IDLE),  # abort to safe state (faults)
 })
@@ -92,6 +93,7 @@ class Sequencer:
         self.condition = cycle.condition
         self.target_m = cycle.slow_down_start_m
         self.cycles_done = 0
+        self.returning = False  # in a return stroke (decompress, fast-up), not a press cycle
         self._stop_speed = 0.0
         self._stop_valves = VALVES_OFF
         # jog state
@@ -120,6 +122,21 @@ class Sequencer:
         _, travel = profile_for(self.cfg, cond)
         self.target_m = self.cfg.slow_down_start_m + travel
         self._enter(Stage.FAST_DOWN, t)
+        return ""
+
+    def start_return(self, t: float, y: float) -> str:
+        """Return stroke: decompress, then fast-up to the top, as at the end of a cycle.
+
+        After a fault or a stop has cut a stroke short the slide stays where it was, and a cycle may
+        only start above the end of fast-down; jogging back at the reduced speed would take a minute.
+        The return stroke does what the end of every cycle does (the same stages, valves and speeds) and
+        counts no cycle. Returns '' when accepted, else why not."""
+        if self.stage is not Stage.IDLE:
+            return f"a return stroke can only start in idle, the press is in {self.stage.name.lower()}"
+        if y <= self.cfg.top_m:
+            return f"nothing to return: the slide is at {y * 1e3:.2f} mm, at the top ({self.cfg.top_m * 1e3:.1f} mm)"
+        self.returning = True
+        self._enter(Stage.DECOMPRESS, t)
         return ""
 
     def stop(self, t: float, speed_now: float) -> None:
@@ -216,6 +233,8 @@ class Sequencer:
             raise RuntimeError(f"sequencer: transition {self.stage.name} -> {stage.name} is not in the table")
         self.stage = stage
         self.stage_t0 = t
+        if stage is _IDLE:
+            self.returning = False
 
     def step(self, t: float, y: float, v: float, p1: float, sp: Setpoint, period_s: float) -> bool:
         """Advance one cycle and fill ``sp``; returns True when the stage changed this cycle."""
@@ -237,7 +256,8 @@ class Sequencer:
         elif st is _DECOMPRESS and p1 < c.decompress_pressure_pa and elapsed > 0.05:
             self._enter(Stage.FAST_UP, t)
         elif st is _FAST_UP and y <= c.top_m:
-            self.cycles_done += 1
+            if not self.returning:
+                self.cycles_done += 1
             self._enter(Stage.IDLE, t)
         elif st is _STOPPING and elapsed >= self._stop_time():
             self._enter(Stage.IDLE, t)

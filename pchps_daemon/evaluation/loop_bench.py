@@ -12,7 +12,9 @@ a kernel queue that drops when the reader falls behind), and it cannot leave the
 under test is unchanged: ``Daemon(cfg, bus=...)``.
 
 What is measured, after a warm-up (phase lock acquired, fresh frames from every node), while the
-daemon runs press cycles back to back with AIRC in slow-down and hold:
+daemon runs press cycles back to back with AIRC in slow-down and hold (a fault that cuts a stroke short,
+e.g. frames lost in a stall of the machine, is reset, and a return stroke takes the slide back to the
+top before the next start; ``stage_share`` says what the run consisted of, sampled every 50 ms):
 
 - ``lateness_us``: wake-up latency, every cycle: wake-up minus the position frame's arrival for a cycle
   the frame started (``loop.trigger: position``, ``frame_triggered_cycles``), wake-up minus the
@@ -245,19 +247,25 @@ def run_loop_bench(seconds: float, *, priority: int = 0, period_s: float = 0.001
         if ct_path:
             ct_proc = subprocess.Popen(cyclictest_command(ct_path, round(period_s * 1e6), cycles, priority),
                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        press_cycles = fault_resets = 0
+        press_cycles = fault_resets = return_strokes = 0
         faults: dict[str, str] = {}
-        stages: set[str] = set()
+        stage_samples: dict[str, int] = {}
+        top_m = cfg.cycle.top_m
         while time.monotonic() - t0 < seconds:
             time.sleep(0.05)
-            stages.add(daemon.core.seq.stage.name.lower())
+            stage = daemon.core.seq.stage
+            stage_samples[stage.name.lower()] = stage_samples.get(stage.name.lower(), 0) + 1
             if not loop.alive:
                 raise RuntimeError(f"control loop died: {loop.error!r}")
-            if daemon.core.seq.stage is not Stage.IDLE:
+            if stage is not Stage.IDLE:
                 continue
             if daemon.core.sup.level is None:
-                ok, _ = daemon.request("start")
-                press_cycles += int(ok)
+                if daemon.meas.y > top_m + 1e-3:  # a fault cut the last stroke short: back to the top first
+                    ok, _ = daemon.request("return")
+                    return_strokes += int(ok)
+                else:
+                    ok, _ = daemon.request("start")
+                    press_cycles += int(ok)
             else:  # a fault (e.g. frames lost while the machine was busy) ended the cycle: log it, go on
                 for f in daemon.core.sup.latched.values():
                     faults.setdefault(f.code.name.lower(), f.message)
@@ -297,7 +305,9 @@ def run_loop_bench(seconds: float, *, priority: int = 0, period_s: float = 0.001
             "phase_lock": loop.phase.summary() if loop.phase is not None else None,
             "controller": f"slow_down={cfg.control.slow_down} hold={cfg.control.hold}",
             "press_cycles_started": press_cycles,
-            "stages_seen": sorted(stages),
+            "return_strokes": return_strokes,
+            "stage_share": {k: round(v / max(1, sum(stage_samples.values())), 3)
+                            for k, v in sorted(stage_samples.items())},
             "fault_resets": fault_resets,
             "faults_seen": faults,
             "frames_rejected": daemon.meas.frames_rejected,

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from ..core.model import Stage
 from ..runtime.scheduler import prefaulted
 
 SECTIONS = ("pump", "tick", "drain", "core_step", "send", "trailing_drain", "rest")
@@ -40,10 +41,11 @@ class SectionProbe:
     def __init__(self, window: int) -> None:
         self.window = window
         self.rows = prefaulted((window, len(SECTIONS)), np.int64)
+        self.stages = prefaulted(window, np.int8)  # the press stage each cycle ended in
 
     def attach(self, daemon: Any) -> None:
         """Wrap the daemon's cycle parts; call before ``daemon.start()`` (the loop reads them at start)."""
-        rows, window, stats, pc = self.rows, self.window, daemon.loop.stats, time.perf_counter_ns
+        rows, stages, window, stats, pc = self.rows, self.stages, self.window, daemon.loop.stats, time.perf_counter_ns
         col = {name: k for k, name in enumerate(SECTIONS)}
         flags = {"body": False}
 
@@ -86,6 +88,7 @@ class SectionProbe:
                 flags["body"] = False
                 row = rows[i]
                 row[rest] = pc() - t - row[1:rest].sum()  # everything in the body the other timers missed
+                stages[i] = core.seq.stage
                 rows[(i + 1) % window] = 0  # the next slot's pump adds into a clean row
 
         daemon.loop.body = whole
@@ -95,44 +98,74 @@ class SectionProbe:
         fixed-work ``tick`` section second by second: a gauge of the machine's speed alone."""
         idx = np.arange(n0, n1)
         rows = self.rows[idx % self.window] / 1e3
-        out = analyse_sections(rows, compute_ns[idx % len(compute_ns)] / 1e3)
+        out = analyse_sections(rows, compute_ns[idx % len(compute_ns)] / 1e3, self.stages[idx % self.window])
         out["tick_p50_by_second"] = p50_by_second(rows[:, SECTIONS.index("tick")], cycles_per_second)
         return out
 
 
-def analyse_sections(sections_us: np.ndarray, compute_us: np.ndarray, slow_q: float = 99.0) -> dict[str, Any]:
+def analyse_sections(sections_us: np.ndarray, compute_us: np.ndarray, stages: np.ndarray | None = None,
+                     slow_q: float = 99.0) -> dict[str, Any]:
     """Section p50s over all cycles, and how each section behaved in the slowest (1 - slow_q/100) of them.
 
-    ``slow_median_ratio``: per body section, the median over the slow cycles of its time over its own
-    p50, next to ``compute_ratio`` (the same for the whole cycle). Every section near the whole cycle's
-    ratio is the same work done slower; a code path that does more work in some cycles shows as one
-    section far above the others, and in ``largest_excess`` (in how many slow cycles each section grew
-    most in absolute terms). ``fixed_work_slowed``: the share of cycles whose ``tick`` (the same work in
-    every cycle) took ``SLOW_FACTOR`` times its p50 or more, among the slow cycles and among all."""
-    if len(compute_us) == 0 or sections_us.shape != (len(compute_us), len(SECTIONS)):
+    Each cycle is held against the p50s of its own press stage (``stages``, one per cycle; the control
+    core's work differs by stage), so a slow-down cycle is not "slow" for being a slow-down cycle.
+    ``slow_median_ratio``: per body section, the median over the slow cycles of its time over that
+    reference, next to ``compute_ratio`` (the same for the whole cycle). Every section near the whole
+    cycle's ratio is the same work done slower; a code path that does more work in some cycles shows as
+    one section far above the others, and in ``largest_excess`` (in how many slow cycles each section
+    grew most in absolute terms). ``fixed_work_slowed``: the share of cycles whose ``tick`` (the same
+    work in every cycle) took ``SLOW_FACTOR`` times its p50 or more, among the slow cycles and among all.
+    ``by_stage``: each stage's share of all cycles and of the slow ones, its compute p50, and how often
+    the fixed work was slowed in it (the machine's speed while the press was in that stage)."""
+    n = len(compute_us)
+    if n == 0 or sections_us.shape != (n, len(SECTIONS)):
         raise ValueError(f"need one row of {len(SECTIONS)} sections per cycle; got {sections_us.shape} "
-                         f"for {len(compute_us)} cycles")
-    p50 = np.median(sections_us, axis=0)
+                         f"for {n} cycles")
+    if stages is None:
+        stages = np.zeros(n, np.int8)
+    elif len(stages) != n:
+        raise ValueError(f"need one stage per cycle; got {len(stages)} for {n} cycles")
+    ref = np.empty_like(sections_us)  # each cycle's reference: the section p50s of its stage
+    ref_compute = np.empty(n)
+    by_stage: dict[str, dict[str, float]] = {}
     threshold = float(np.percentile(compute_us, slow_q))
     is_slow = compute_us >= threshold
-    slow = sections_us[is_slow]
-    body = [SECTIONS.index(n) for n in _BODY]
-    ratio = slow[:, body] / np.maximum(p50[body], 1e-3)
-    excess = np.argmax(slow - p50, axis=1)
     tick = SECTIONS.index("tick")
-    tick_slowed = sections_us[:, tick] >= SLOW_FACTOR * max(float(p50[tick]), 1e-3)
+    tick_ref = max(float(np.median(sections_us[:, tick])), 1e-3)  # the same work in every stage
+    tick_slowed = sections_us[:, tick] >= SLOW_FACTOR * tick_ref
+    for st in np.unique(stages):
+        m = stages == st
+        ref[m] = np.median(sections_us[m], axis=0)
+        ref_compute[m] = np.median(compute_us[m])
+        by_stage[_stage_name(int(st))] = {"share": round(float(m.mean()), 3),
+                                          "slow_share": round(float(m[is_slow].mean()), 3),
+                                          "compute_p50_us": round(float(ref_compute[m][0]), 1),
+                                          "fixed_work_slowed": round(float(tick_slowed[m].mean()), 3)}
+    p50 = np.median(sections_us, axis=0)
+    body = [SECTIONS.index(name) for name in _BODY]
+    slow, slow_ref = sections_us[is_slow], ref[is_slow]
+    ratio = slow[:, body] / np.maximum(slow_ref[:, body], 1e-3)
+    excess = np.argmax(slow - slow_ref, axis=1)
     return {
-        "cycles": len(compute_us),
+        "cycles": int(n),
         "slow_cycles": len(slow),
         "slow_threshold_us": round(threshold, 1),
-        "p50_us": {n: round(float(v), 2) for n, v in zip(SECTIONS, p50, strict=True)},
-        "slow_mean_us": {n: round(float(v), 2) for n, v in zip(SECTIONS, slow.mean(axis=0), strict=True)},
-        "compute_ratio": round(float(np.median(compute_us[is_slow]) / max(float(np.median(compute_us)), 1e-3)), 2),
-        "slow_median_ratio": {n: round(float(v), 2) for n, v in zip(_BODY, np.median(ratio, axis=0), strict=True)},
-        "largest_excess": {n: int((excess == k).sum()) for k, n in enumerate(SECTIONS)},
+        "p50_us": {k: round(float(v), 2) for k, v in zip(SECTIONS, p50, strict=True)},
+        "slow_mean_us": {k: round(float(v), 2) for k, v in zip(SECTIONS, slow.mean(axis=0), strict=True)},
+        "compute_ratio": round(float(np.median(compute_us[is_slow] / np.maximum(ref_compute[is_slow], 1e-3))), 2),
+        "slow_median_ratio": {k: round(float(v), 2) for k, v in zip(_BODY, np.median(ratio, axis=0), strict=True)},
+        "largest_excess": {k: int((excess == j).sum()) for j, k in enumerate(SECTIONS)},
         "fixed_work_slowed": {"slow_cycles": round(float(tick_slowed[is_slow].mean()), 3),
                               "all_cycles": round(float(tick_slowed.mean()), 3)},
+        "by_stage": by_stage,
     }
+
+
+def _stage_name(value: int) -> str:
+    try:
+        return Stage(value).name.lower()
+    except ValueError:
+        return str(value)
 
 
 def p50_by_second(compute_us: np.ndarray, cycles_per_second: int) -> dict[str, float | None]:

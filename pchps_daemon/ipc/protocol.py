@@ -39,6 +39,7 @@ OPS: dict[str, dict[str, tuple[Any, bool]]] = {
     "reset": {},
     "cycle.start": {"condition": (int, False)},
     "cycle.stop": {},
+    "cycle.return": {},
     "jog.start": {"direction": (str, True), "speed_mm_s": (_NUM, False), "distance_mm": (_NUM, False)},
     "jog.renew": {},
     "jog.stop": {},
@@ -52,7 +53,8 @@ OPS: dict[str, dict[str, tuple[Any, bool]]] = {
 }
 """Every request the daemon understands, and the arguments each takes."""
 
-MUTATING = frozenset({"stop", "reset", "cycle.start", "cycle.stop", "jog.start", "jog.stop", "param.set"})
+MUTATING = frozenset({"stop", "reset", "cycle.start", "cycle.return", "cycle.stop", "jog.start", "jog.stop",
+                      "param.set"})
 """Requests that change something: audit-logged with peer, old, new and result before they take effect."""
 
 

@@ -160,6 +160,12 @@ class Service:
         self.owner = Owner(peer, "cycle")
         return {"message": msg}
 
+    def op_cycle_return(self, peer: Peer, args: dict[str, Any]) -> Any:
+        self._claim(peer, "return stroke")
+        msg = self._change(peer, "cycle.return", "return stroke to the top", "return")
+        self.owner = Owner(peer, "cycle")
+        return {"message": msg}
+
     def op_cycle_stop(self, peer: Peer, args: dict[str, Any]) -> Any:
         stage = self.daemon.core.seq.stage
         if stage is Stage.IDLE:

@@ -301,6 +301,7 @@ class Daemon:
             "stage": core.seq.stage.name.lower(),
             "state": core.state.name.lower(),
             "position_mm": round(m.y * 1e3, 4),
+            "top_mm": round(self.cfg.cycle.top_m * 1e3, 4),  # where a cycle or a return stroke parks
             "p1_mpa": round(m.p1 / 1e6, 4),
             "p2_mpa": round(m.p2 / 1e6, 4),
             "speed_command_rpm": round(core.cmd.speed_rps * 60.0, 2),

@@ -87,6 +87,21 @@ def test_cycle_start_stop_and_stop(cli: Cli) -> None:
     cli.json("jog", "up", "--distance", "50")  # back towards the top for the next tests
 
 
+def test_cycle_return_brings_a_stopped_slide_back_to_the_top(cli: Cli) -> None:
+    d = cli.sb.daemon
+    rc, out, _ = cli("cycle", "start", "--condition", "1")
+    assert rc == 0, out
+    assert cli.sb.wait(lambda: d.core.seq.stage is Stage.FAST_DOWN and d.meas.y > d.cfg.cycle.top_m + 0.01, 10)
+    assert cli("cycle", "stop")[0] == 0
+    assert cli.sb.wait(lambda: d.core.seq.stage is Stage.IDLE, 5)
+    done = d.core.seq.cycles_done
+    rc, out, err = cli("cycle", "return", "--wait", "--timeout", "30")
+    assert rc == 0 and "slide at" in out, (out, err)
+    assert d.meas.y <= d.cfg.cycle.top_m + 5e-4 and d.core.seq.cycles_done == done
+    rc, _, err = cli("cycle", "return")
+    assert rc == 2 and "nothing to return" in err
+
+
 def test_reset_refused_while_the_cause_persists_then_clears(cli: Cli) -> None:
     d = cli.sb.daemon
     d.core.sup.raise_fault(FaultCode.OPERATOR_STOP, "test", d.core.t)

@@ -89,3 +89,54 @@ def test_transition_table_is_enforced() -> None:
     assert (Stage.IDLE, Stage.HOLD) not in TRANSITIONS
     with pytest.raises(RuntimeError, match="not in the table"):
         seq._enter(Stage.HOLD, 0.0)
+
+
+def _return_from(seq: Sequencer, y: float) -> list[Stage]:
+    """Drive an idealised slide from ``y`` through a return stroke; the stages seen."""
+    sp = Setpoint()
+    p1, t, seen = 2e6, 0.0, [seq.stage]
+    for _ in range(20000):
+        t += TS
+        seq.step(t, y, 0.0, p1, sp, TS)
+        if seq.stage is not seen[-1]:
+            seen.append(seq.stage)
+        if seq.stage is Stage.DECOMPRESS:
+            assert sp.mode is Mode.OPEN_LOOP and sp.speed_rps == 0.0
+            p1 = max(0.0, p1 - 5e6 * TS)
+        elif seq.stage is Stage.FAST_UP:
+            assert sp.valves == STAGE_VALVES[Stage.FAST_UP] and sp.speed_rps > 0
+            y -= 0.06 * TS
+        elif seq.stage is Stage.IDLE:
+            break
+    return seen
+
+
+def test_return_stroke_goes_to_the_top_and_counts_no_cycle() -> None:
+    cfg = CycleSettings()
+    seq = Sequencer(cfg)
+    assert seq.start_return(0.0, 0.2) == ""
+    assert seq.returning and seq.stage is Stage.DECOMPRESS
+    assert _return_from(seq, 0.2) == [Stage.DECOMPRESS, Stage.FAST_UP, Stage.IDLE]
+    assert seq.cycles_done == 0 and not seq.returning
+    assert seq.start_cycle(0.0) == ""  # a cycle after it counts as usual
+    drive_through(seq)
+    assert seq.cycles_done == 1
+
+
+def test_return_stroke_refused_at_the_top_and_unless_idle() -> None:
+    cfg = CycleSettings()
+    seq = Sequencer(cfg)
+    assert "nothing to return" in seq.start_return(0.0, cfg.top_m)
+    assert seq.stage is Stage.IDLE and not seq.returning
+    seq.start_cycle(0.0)
+    assert "only start in idle" in seq.start_return(0.0, 0.2)
+
+
+def test_an_aborted_return_stroke_leaves_no_return_pending() -> None:
+    seq = Sequencer(CycleSettings())
+    seq.start_return(0.0, 0.2)
+    seq.abort(0.01)
+    assert seq.stage is Stage.IDLE and not seq.returning
+    assert seq.start_cycle(0.02) == ""
+    drive_through(seq)
+    assert seq.cycles_done == 1  # the cycle after an aborted return is counted

@@ -76,3 +76,21 @@ def test_probe_times_the_daemon_cycle_it_wraps() -> None:
     report = probe.report(np.concatenate([compute, np.zeros(4096 - n)]).astype(np.int64), 100, n, 1000)
     assert report["cycles"] == n - 100 and report["slow_cycles"] >= 5
     assert report["tick_p50_by_second"]["seconds"] == 0
+    assert sum(v["share"] for v in report["by_stage"].values()) == pytest.approx(1.0, abs=0.01)
+
+
+def test_a_dearer_stage_is_not_counted_as_slow_work() -> None:
+    rng = np.random.default_rng(3)
+    rows = _cycles(10000, rng)
+    stages = np.zeros(10000, np.int8)
+    stages[6000:] = 3  # slow-down: its core step costs twice as much, every cycle
+    step = SECTIONS.index("core_step")
+    rows[6000:, step] *= 2.0
+    rows[::100] *= 2.5  # and the machine slows 1 % of cycles, in both stages
+    r = analyse_sections(rows, rows.sum(axis=1), stages)
+    assert r["slow_median_ratio"]["core_step"] == pytest.approx(2.5, rel=0.1)  # against its own stage's p50
+    assert set(r["by_stage"]) == {"idle", "slow_down"}
+    assert r["by_stage"]["slow_down"]["share"] == pytest.approx(0.4)
+    assert r["by_stage"]["slow_down"]["compute_p50_us"] > r["by_stage"]["idle"]["compute_p50_us"]
+    with pytest.raises(ValueError, match="one stage per cycle"):
+        analyse_sections(rows, rows.sum(axis=1), stages[:10])

@@ -226,7 +226,7 @@ def test_fault_over_the_bus(case: Case) -> None:
         t_start = bb.t
         ok, msg = bb.request("start", condition)
         if bb.bench.daemon.meas.y > y_fast_end:  # what the core compares
-            assert not ok and "jog it up first" in msg, msg
+            assert not ok and "return it to the top first" in msg, msg
             bb.run(0.05)
             assert not bb.tap.unsafe_since(t_reset)
         else:
@@ -329,9 +329,11 @@ def test_start_while_faulted_is_refused_and_sends_no_motion() -> None:
         assert not bb.tap.unsafe_since(t0) and bb.stage is Stage.IDLE
 
 
-def test_start_with_the_slide_below_the_fast_down_end_is_refused() -> None:
+def test_start_with_the_slide_below_the_fast_down_end_is_refused_until_a_return_stroke() -> None:
     """A fault in slow-down leaves the slide below the changeover: after the reset a start is refused
-    (jog it up first) and nothing moves."""
+    (return it to the top first) and nothing moves. A return stroke is refused while the fault is
+    latched; after the reset it takes the slide to the top through decompress and fast-up, counts no
+    cycle, and a start is accepted again."""
     cfg = short_stroke_config()
     with BusBench(cfg) as bb:
         bb.run_to(Stage.SLOW_DOWN, 0.1, 0)
@@ -339,13 +341,31 @@ def test_start_with_the_slide_below_the_fast_down_end_is_refused() -> None:
         bb.wait(lambda: FaultCode.ESTOP in bb.core.sup.latched, 0.05)
         bb.press.clear()
         bb.run(0.05)
+        ok, msg = bb.request("return")
+        assert not ok and "fault latched" in msg, msg
         ok, msg = bb.request("reset")
         assert ok, msg
         t0 = bb.t
         ok, msg = bb.request("start", 0)
-        assert not ok and "jog it up first" in msg, msg
+        assert not ok and "return it to the top first" in msg, msg
         bb.run(0.05)
         assert not bb.tap.unsafe_since(t0)
+        done = bb.core.seq.cycles_done
+        ok, msg = bb.request("return")
+        assert ok, msg
+        stages = set()
+        deadline = bb.t + 20.0
+        while bb.stage is not Stage.IDLE and bb.t < deadline:
+            stages.add(bb.stage)
+            bb.run(0.01)
+        assert stages == {Stage.DECOMPRESS, Stage.FAST_UP}, stages
+        assert bb.stage is Stage.IDLE and not bb.core.sup.latched
+        assert bb.press.plant.y <= bb.bench.daemon.cfg.cycle.top_m + 1e-3 and abs(bb.press.plant.v) < 0.02
+        assert bb.core.seq.cycles_done == done  # a return stroke is not a press cycle
+        ok, msg = bb.request("return")
+        assert not ok and "nothing to return" in msg, msg
+        ok, msg = bb.request("start", 0)
+        assert ok, msg
 
 
 @pytest.mark.parametrize("condition", [5, -1, 99])

@@ -2,13 +2,14 @@
 after a fault or an e-stop, and motion needs a reset *then* a start, in that order.
 
 The machine starts from a press already in one of the cycle's stages (snapshots of the rig, see rig.py), then
-hypothesis interleaves faults, their removal, operator requests (reset, start, stop) and time. Invariants,
+hypothesis interleaves faults, their removal, operator requests (reset, start, return stroke, stop) and
+time. Invariants,
 checked after every rule:
 
 * a latched safe-stop fault, or an open e-stop chain, means the command is the safe state;
 * a latched controlled-stop fault means the pump never speeds up and the cycle is stopping or idle;
-* the press moves only after an accepted start, and a start is accepted only with no fault latched, after a
-  reset accepted since the last fault.
+* the press moves only after an accepted start or return stroke, and either is accepted only with no fault
+  latched, after a reset accepted since the last fault.
 """
 
 from __future__ import annotations
@@ -101,6 +102,16 @@ class SafeStateMachine(RuleBasedStateMachine):
         ok, msg = self.rig.request("start", condition)
         if ok:
             assert before is None and self.reset_since_fault, msg
+            self.moving_allowed = True
+        self._after_cycle()
+
+    @rule()
+    def return_stroke(self) -> None:
+        before = self.rig.core.sup.level
+        ok, msg = self.rig.request("return")
+        if ok:
+            assert before is None and self.reset_since_fault, msg
+            assert self.rig.stage is Stage.IDLE or self.rig.stage is Stage.DECOMPRESS, (self.rig.stage, msg)
             self.moving_allowed = True
         self._after_cycle()
 
