@@ -7,7 +7,9 @@ loop, after ~1 ms of sleep, the same work costs about twice as much.
 - ``frame_us``: one feedback frame through ``DaemonLink.poll`` (read from a socketpair, CRC, decode,
   alive counter, into Measurements), averaged over a drain of the 4 fast frames;
 - ``send_us``: ``send_command`` (encode servo command + write);
-- ``core_step_us``: ``ControlCore.step`` per stage over one press cycle with AIRC (lockstep simulation).
+- ``core_step_us``: ``ControlCore.step`` per stage over one press cycle with AIRC (lockstep simulation);
+- ``press_step_us``: the virtual press's ``step`` (plant, drive, valves, sensor frames) in the same run, per
+  stage: the other process of ``pchps bench loop``, whose load on the machine should not depend on it.
 
     .venv/bin/python bench/cycle_parts.py
 """
@@ -66,12 +68,17 @@ def link_parts() -> dict[str, float]:
             "send_us": round(float(np.median(send)) / 1e3, 2)}
 
 
-def core_parts() -> dict[str, float]:
+def core_parts() -> tuple[dict[str, float], dict[str, float]]:
+    """``core.step`` and the virtual press's ``step`` per stage (the stage the daemon was in)."""
     times: list[tuple[int, int]] = []
+    press_times: list[tuple[int, int]] = []
     with SimulatedBench() as bench:
         bench.prepare()
         core = bench.daemon.core
         step = core.step
+        assert bench.lockstep is not None
+        press = bench.lockstep.press
+        press_step = press.step
 
         def timed(t: float, m: Measurements) -> Command:
             t0 = time.perf_counter_ns()
@@ -79,15 +86,26 @@ def core_parts() -> dict[str, float]:
             times.append((time.perf_counter_ns() - t0, int(core.seq.stage)))
             return out
 
+        def press_timed(t: float) -> None:
+            t0 = time.perf_counter_ns()
+            press_step(t)
+            press_times.append((time.perf_counter_ns() - t0, int(core.seq.stage)))
+
         core.step = timed  # type: ignore[method-assign]
+        press.step = press_timed  # type: ignore[method-assign]
         bench.run_cycle()
+    return _by_stage(times), _by_stage(press_times)
+
+
+def _by_stage(times: list[tuple[int, int]]) -> dict[str, float]:
     a = np.array(times)
     return {Stage(s).name.lower(): round(float(np.median(a[a[:, 1] == s, 0])) / 1e3, 1)
             for s in np.unique(a[:, 1]) if (a[:, 1] == s).sum() >= 100}
 
 
 def main() -> int:
-    print(json.dumps({**link_parts(), "core_step_us": core_parts()}, indent=2))
+    core, press = core_parts()
+    print(json.dumps({**link_parts(), "core_step_us": core, "press_step_us": press}, indent=2))
     return 0
 
 
