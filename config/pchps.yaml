@@ -11,6 +11,7 @@ loop:
   realtime_priority: 0  # [0, 99] SCHED_FIFO priority of the loop thread; 0 = normal
   timer_slack_ns: 1000  # [ns] [1, 1e+06] prctl timer slack of the loop thread
   cpu_latency_us: 0  # [us] [-1, 10000] PM QoS limit on CPU wake-up latency while the daemon runs (/dev/cpu_dma_latency): 0 keeps the CPUs out of deep idle states, as cyclictest does; -1 leaves the system's setting
+  cpu: -1  # [-1, 4095] pin the loop thread to this CPU, best one kept free of other work (isolcpus=, nohz_full=); -1 = not pinned
   trigger: position  # one of position|deadline what starts a cycle: the position frame's arrival, with the deadline as guard (needs a bus with a descriptor, e.g. SocketCAN), or the deadline alone
   align_to_position: true  # phase-lock the cycle just after the position frame's arrival (only when the loop period equals the frame's cycle time)
   align_margin_s: 3e-5  # [s] [0, 0.0005] wake this long after the position frame's usual (99.5 %) arrival time

@@ -33,6 +33,8 @@ class LoopSettings:
     cpu_latency_us: int = param(0, "us", -1, 10_000, doc="PM QoS limit on CPU wake-up latency while the daemon "
                                 "runs (/dev/cpu_dma_latency): 0 keeps the CPUs out of deep idle states, as cyclictest "
                                 "does; -1 leaves the system's setting")
+    cpu: int = param(-1, "-", -1, 4095, doc="pin the loop thread to this CPU, best one kept free of other work "
+                     "(isolcpus=, nohz_full=); -1 = not pinned")
     trigger: str = param("position", "-", doc="what starts a cycle: the position frame's arrival, with the "
                          "deadline as guard (needs a bus with a descriptor, e.g. SocketCAN), or the deadline alone",
                          choices=("position", "deadline"))

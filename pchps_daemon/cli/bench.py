@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 NAME = "bench"
@@ -21,6 +22,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="loop: PM QoS CPU wake-up latency limit the daemon holds (loop.cpu_latency_us; -1: none)")
     p.add_argument("--trigger", choices=("position", "deadline"), default="position",
                    help="loop: what starts a cycle (loop.trigger; default position: the frame, deadline as guard)")
+    p.add_argument("--cpu", type=int, default=-1,
+                   help="loop: pin the loop thread (and cyclictest) to this CPU and everything else to the others, "
+                        "as with an isolated core (loop.cpu; default -1: not pinned)")
     p.add_argument("--sections", action="store_true",
                    help="loop: time each part of the cycle and say how the slowest 1 %% of cycles differ "
                         "(adds ~1 us per cycle)")
@@ -48,7 +52,12 @@ def execute(args: argparse.Namespace) -> int:
     if not 0 <= args.priority <= 99:
         print(f"pchps bench loop: --priority {args.priority} out of range; allowed 0..99", file=sys.stderr)
         return 2
+    cpus = sorted(os.sched_getaffinity(0))
+    if args.cpu != -1 and (args.cpu not in cpus or len(cpus) < 2):
+        print(f"pchps bench loop: --cpu {args.cpu} is not allowed; expected -1 or one of {cpus} "
+              "(with at least one other CPU left for the rest)", file=sys.stderr)
+        return 2
     print(json.dumps(run_loop_bench(args.seconds, priority=args.priority, cyclictest=not args.no_cyclictest,
                                     trigger=args.trigger, cpu_latency_us=args.cpu_latency_us,
-                                    sections=args.sections), indent=2))
+                                    sections=args.sections, cpu=args.cpu), indent=2))
     return 0

@@ -62,6 +62,7 @@ def format_status(s: dict[str, Any]) -> str:
              f"{100 * by_frame / cycles:.0f} % started by the frame" if cycles and by_frame is not None else "",
              f"cpu {loop['cpu_percent']} %" if loop.get("cpu_percent") is not None else "",
              str(loop.get("scheduling") or ""),
+             "" if str(loop.get("cpu") or "not pinned") in ("not pinned", "not started") else str(loop["cpu"]),
              f"cpu wake-up latency {wake}" if wake and not wake.startswith("held") else ""]
     if any(extra):
         lines.append("          " + ", ".join(e for e in extra if e))

@@ -121,10 +121,12 @@ def find_cyclictest(install: bool = True) -> tuple[str | None, str]:
 HIST_MAX_US = 20000
 
 
-def cyclictest_command(path: str, period_us: int, loops: int, priority: int) -> list[str]:
+def cyclictest_command(path: str, period_us: int, loops: int, priority: int, cpu: int = -1) -> list[str]:
     cmd = [path, "-t1", f"-i{period_us}", f"-l{loops}", "-q", "-m", f"-h{HIST_MAX_US}", "--default-system"]
     if priority > 0:
         cmd += [f"-p{priority}", "--policy=fifo"]
+    if cpu >= 0:
+        cmd.append(f"-a{cpu}")  # on the loop's own CPU: the wake-up latency of the same core
     return cmd
 
 
@@ -193,10 +195,18 @@ def _pcts(a: np.ndarray, *qs: float) -> dict[str, float | None]:
 
 def run_loop_bench(seconds: float, *, priority: int = 0, period_s: float = 0.001,
                    cyclictest: bool = True, trigger: str = "position", cpu_latency_us: int = 0,
-                   sections: bool = False) -> dict[str, Any]:
+                   sections: bool = False, cpu: int = -1) -> dict[str, Any]:
     base = DaemonConfig()
     cfg = dataclasses.replace(base, loop=dataclasses.replace(base.loop, period_s=period_s, realtime_priority=priority,
-                                                             trigger=trigger, cpu_latency_us=cpu_latency_us))
+                                                             trigger=trigger, cpu_latency_us=cpu_latency_us, cpu=cpu))
+    allowed_before = os.sched_getaffinity(0)
+    if cpu >= 0:
+        # as on a machine with the loop's core isolated: everything else (this thread and the threads it
+        # starts, the press process) runs on the other CPUs; the loop thread pins itself to its own
+        others = allowed_before - {cpu}
+        if cpu not in allowed_before or not others:
+            raise ValueError(f"--cpu {cpu}: need a CPU of {sorted(allowed_before)} and at least one other")
+        os.sched_setaffinity(0, others)
     codec = Codec()
     if abs(VirtualPressConfig().period_s - period_s) > 1e-12:
         raise ValueError(f"the virtual press runs at {VirtualPressConfig().period_s:g} s; bench period {period_s:g}")
@@ -245,7 +255,7 @@ def run_loop_bench(seconds: float, *, priority: int = 0, period_s: float = 0.001
         t0 = time.monotonic()
         ct_proc = None
         if ct_path:
-            ct_proc = subprocess.Popen(cyclictest_command(ct_path, round(period_s * 1e6), cycles, priority),
+            ct_proc = subprocess.Popen(cyclictest_command(ct_path, round(period_s * 1e6), cycles, priority, cpu),
                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         press_cycles = fault_resets = return_strokes = 0
         faults: dict[str, str] = {}
@@ -300,6 +310,7 @@ def run_loop_bench(seconds: float, *, priority: int = 0, period_s: float = 0.001
             "cpu_percent_loop_thread": (round(100 * (cpu_t1 - cpu_t0) / elapsed, 2)
                                         if cpu_t0 is not None and cpu_t1 is not None else None),
             "scheduling": loop.sched_note or f"SCHED_FIFO {priority}",
+            "cpu": loop.cpu_note,
             "trigger": loop.trigger_note,
             "cpu_wakeup_latency": daemon.cpu_latency_note,
             "phase_lock": loop.phase.summary() if loop.phase is not None else None,
@@ -330,7 +341,8 @@ def run_loop_bench(seconds: float, *, priority: int = 0, period_s: float = 0.001
                     raise ValueError(f"{exc}; cyclictest said: {err.strip()[-200:]}") from None
                 result["cyclictest_us"] = ct
                 result["cyclictest_command"] = " ".join(cyclictest_command(ct_path or "cyclictest",
-                                                                           round(period_s * 1e6), cycles, priority))
+                                                                           round(period_s * 1e6), cycles, priority,
+                                                                           cpu))
                 p99 = ct["p99"]
                 own = result["lateness_us"]["p99"]
                 result["lateness_p99_ratio"] = round(own / p99, 2) if p99 and own is not None else None
@@ -345,6 +357,7 @@ def run_loop_bench(seconds: float, *, priority: int = 0, period_s: float = 0.001
     finally:
         daemon.close()
         bus.shutdown()
+        os.sched_setaffinity(0, allowed_before)
         try:
             child.wait(10)
         except subprocess.TimeoutExpired:

@@ -74,7 +74,7 @@ class Daemon:
         # Phase-lock to the position frame only when one arrives per cycle (see scheduler.PhaseLock).
         align = cfg.loop.align_to_position and abs(self.codec.cycle_ms["PositionFeedback"] / 1e3 - period) < 1e-9
         self.loop = PeriodicThread("pchps-loop", period, self._cycle, timer_slack_ns=cfg.loop.timer_slack_ns,
-                                   fifo_priority=cfg.loop.realtime_priority,
+                                   fifo_priority=cfg.loop.realtime_priority, cpu=cfg.loop.cpu,
                                    phase_ref=self._position_arrival if align else None,
                                    phase_margin_s=cfg.loop.align_margin_s,
                                    trigger=self if align and cfg.loop.trigger == "position" else None)
@@ -186,6 +186,15 @@ class Daemon:
             log.warning("CPU wake-up latency limit not held (%s): expect later wake-ups", note)
         self._log_thread.start()
         self.loop.start()
+        if self.cfg.loop.cpu >= 0:
+            self._warn_if_not_pinned()
+
+    def _warn_if_not_pinned(self) -> None:
+        deadline = time.monotonic() + 1.0
+        while not self.loop.cpu_note and self.loop.alive and time.monotonic() < deadline:
+            time.sleep(0.001)  # the loop thread pins itself as it starts
+        if self.loop.cpu_note.startswith("not pinned"):
+            log.warning("loop thread %s", self.loop.cpu_note)
 
     def close(self) -> None:
         """Stop the loop, send the safe state a few times, close the bus (reverse of start)."""
@@ -277,6 +286,7 @@ class Daemon:
         if cpu is not None and started:
             h["cpu_percent"] = round(100.0 * cpu / max(1e-9, (time.monotonic_ns() - started) / 1e9), 2)
         h["scheduling"] = loop.sched_note or f"SCHED_FIFO {self.cfg.loop.realtime_priority}"
+        h["cpu"] = getattr(loop, "cpu_note", "") or "not started"
         h["trigger"] = getattr(loop, "trigger_note", "deadline")
         h["cpu_wakeup_latency"] = self.cpu_latency_note
         phase = getattr(loop, "phase", None)

@@ -180,6 +180,22 @@ def try_sched_fifo(priority: int) -> str:
         return f"SCHED_FIFO {priority} refused: {exc}"
 
 
+def pin_to_cpu(cpu: int) -> str:
+    """Pin the calling thread to one CPU; returns '' or why not (the thread then runs where it was allowed).
+
+    Why: on a machine with a core set aside for the loop (``isolcpus=``, ``nohz_full=``, IRQ affinity
+    away from it), nothing else is scheduled there, so neither other tasks nor their cache traffic
+    come between the loop and its deadline."""
+    if cpu < 0:
+        return "not pinned"
+    try:
+        os.sched_setaffinity(0, {cpu})
+    except (OSError, ValueError) as exc:
+        allowed = sorted(os.sched_getaffinity(0))
+        return f"not pinned: CPU {cpu} refused ({exc}); this thread may run on CPUs {allowed}"
+    return ""
+
+
 def prefaulted(shape: int | tuple[int, ...], dtype: type = np.int64) -> np.ndarray:
     """A zeroed array whose pages are all mapped now, not on first write inside a cycle.
 
@@ -409,8 +425,10 @@ class PeriodicThread:
     def __init__(self, name: str, period_s: float, body: Callable[[float], None], *,
                  timer_slack_ns: int = 1000, fifo_priority: int = 0,
                  phase_ref: Callable[[], int] | None = None, phase_margin_s: float = 30e-6,
-                 trigger: FrameTrigger | None = None) -> None:
+                 trigger: FrameTrigger | None = None, cpu: int = -1) -> None:
         self.name = name
+        self.cpu = cpu
+        self.cpu_note = ""
         self.period_ns = round(period_s * 1e9)
         self.body = body
         self.stats = LoopStats(period_s)
@@ -458,6 +476,7 @@ class PeriodicThread:
         # loop; refused, the loop runs under SCHED_OTHER and sched_note says why.
         set_timer_slack(self.timer_slack_ns)
         self.sched_note = try_sched_fifo(self.fifo_priority)
+        self.cpu_note = pin_to_cpu(self.cpu) or f"pinned to CPU {self.cpu}"
         timer = None
         fd = self.trigger.fileno() if self.trigger is not None else -1
         if fd >= 0:

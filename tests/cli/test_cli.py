@@ -280,3 +280,9 @@ def test_status_view_shows_loop_health() -> None:
     assert "cpu wake-up latency /dev/cpu_dma_latency: Permission denied" in text  # said when not held
     loop["cpu_wakeup_latency"] = "held at 0 us"
     assert "wake-up latency" not in format_status({"loop": loop})  # the normal case adds no noise
+
+
+def test_bench_loop_refuses_a_cpu_outside_the_allowed_set(capsys: pytest.CaptureFixture[str]) -> None:
+    rc = main(["bench", "loop", "--seconds", "1", "--cpu", "4095"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--cpu 4095 is not allowed; expected -1 or one of" in err

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import socket
 import time
 from collections.abc import Callable
@@ -47,11 +48,17 @@ def test_parse_cyclictest_refuses_empty_output() -> None:
         parse_cyclictest("cyclictest: unknown option\n")
 
 
+def test_loop_bench_refuses_a_cpu_it_cannot_set_aside() -> None:
+    with pytest.raises(ValueError, match="--cpu 4095: need a CPU of"):
+        run_loop_bench(1.0, cyclictest=False, cpu=4095)
+
+
 def test_cyclictest_command_matches_the_loop_policy() -> None:
     normal = cyclictest_command("/usr/bin/cyclictest", 1000, 5000, 0)
     assert "-i1000" in normal and "-l5000" in normal and not any(a.startswith("-p") for a in normal)
     fifo = cyclictest_command("/usr/bin/cyclictest", 500, 10, 80)
-    assert "-p80" in fifo and "--policy=fifo" in fifo and "-i500" in fifo
+    assert "-p80" in fifo and "--policy=fifo" in fifo and "-i500" in fifo and not any(a.startswith("-a") for a in fifo)
+    assert cyclictest_command("/usr/bin/cyclictest", 1000, 10, 80, cpu=1)[-1] == "-a1"  # on the loop's CPU
 
 
 def test_socketpair_bus_carries_frames_and_send_time() -> None:
@@ -107,7 +114,11 @@ def test_loop_bench_runs_against_a_press_process() -> None:
 
 @pytest.mark.slow
 def test_loop_bench_sections_time_the_frame_triggered_cycle() -> None:
-    r = run_loop_bench(2.0, cyclictest=False, sections=True)
+    allowed = os.sched_getaffinity(0)
+    cpu = max(allowed) if len(allowed) > 1 else -1
+    r = run_loop_bench(2.0, cyclictest=False, sections=True, cpu=cpu)
+    assert os.sched_getaffinity(0) == allowed  # the bench gives the CPUs back
+    assert r["cpu"] == (f"pinned to CPU {cpu}" if cpu >= 0 else "not pinned")
     s = r["sections"]
     assert s["cycles"] == r["cycles"] and s["slow_cycles"] >= 10
     assert s["p50_us"]["pump"] > 0 and s["p50_us"]["core_step"] > 0  # the trigger's drain and the core, timed

@@ -385,3 +385,32 @@ def test_the_daemon_holds_the_request_only_while_it_runs(tmp_path: Path, monkeyp
         d.close()
     with pytest.raises(OSError):
         os.fstat(held[0])  # closed with the daemon: the request ends
+
+
+def _affinity_seen(cpu: int) -> tuple[set[int], str]:
+    seen: list[set[int]] = []
+    loop = PeriodicThread("t", 0.002, lambda _t: seen.append(os.sched_getaffinity(0)) if not seen else None, cpu=cpu)
+    loop.start()
+    deadline = time.monotonic() + 5.0
+    while not seen and time.monotonic() < deadline:
+        time.sleep(0.005)
+    loop.stop()
+    assert loop.error is None and seen
+    return seen[0], loop.cpu_note
+
+
+def test_the_loop_thread_pins_itself_to_its_cpu_and_only_itself() -> None:
+    allowed = os.sched_getaffinity(0)
+    cpu = max(allowed)
+    inside, note = _affinity_seen(cpu)
+    assert inside == {cpu} and note == f"pinned to CPU {cpu}"
+    assert os.sched_getaffinity(0) == allowed  # the thread that started it keeps its own set
+    inside, note = _affinity_seen(-1)
+    assert inside == allowed and note == "not pinned"
+
+
+def test_a_cpu_the_thread_may_not_use_is_reported_and_the_loop_runs_on() -> None:
+    allowed = os.sched_getaffinity(0)
+    inside, note = _affinity_seen(4095)  # no machine here has it
+    assert inside == allowed
+    assert note.startswith("not pinned: CPU 4095 refused") and str(sorted(allowed)) in note
