@@ -44,6 +44,7 @@ top before the next start; ``stage_share`` says what the run consisted of, sampl
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import gc
 import os
@@ -53,7 +54,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -193,20 +194,36 @@ def _pcts(a: np.ndarray, *qs: float) -> dict[str, float | None]:
     return out
 
 
+@contextlib.contextmanager
+def _cpu_set_aside(cpu: int) -> Iterator[None]:
+    """As on a machine with the loop's core isolated: everything else (this thread, the threads it starts,
+    the press process) runs on the other CPUs, and the loop thread pins itself to its own (loop.cpu)."""
+    before = os.sched_getaffinity(0)
+    if cpu < 0:
+        yield
+        return
+    others = before - {cpu}
+    if cpu not in before or not others:
+        raise ValueError(f"--cpu {cpu}: need a CPU of {sorted(before)} and at least one other")
+    os.sched_setaffinity(0, others)
+    try:
+        yield
+    finally:
+        os.sched_setaffinity(0, before)
+
+
 def run_loop_bench(seconds: float, *, priority: int = 0, period_s: float = 0.001,
                    cyclictest: bool = True, trigger: str = "position", cpu_latency_us: int = 0,
                    sections: bool = False, cpu: int = -1) -> dict[str, Any]:
     base = DaemonConfig()
     cfg = dataclasses.replace(base, loop=dataclasses.replace(base.loop, period_s=period_s, realtime_priority=priority,
                                                              trigger=trigger, cpu_latency_us=cpu_latency_us, cpu=cpu))
-    allowed_before = os.sched_getaffinity(0)
-    if cpu >= 0:
-        # as on a machine with the loop's core isolated: everything else (this thread and the threads it
-        # starts, the press process) runs on the other CPUs; the loop thread pins itself to its own
-        others = allowed_before - {cpu}
-        if cpu not in allowed_before or not others:
-            raise ValueError(f"--cpu {cpu}: need a CPU of {sorted(allowed_before)} and at least one other")
-        os.sched_setaffinity(0, others)
+    with _cpu_set_aside(cpu):
+        return _run(cfg, seconds, cyclictest, sections)
+
+
+def _run(cfg: DaemonConfig, seconds: float, cyclictest: bool, sections: bool) -> dict[str, Any]:
+    period_s, priority, cpu = cfg.loop.period_s, cfg.loop.realtime_priority, cfg.loop.cpu
     codec = Codec()
     if abs(VirtualPressConfig().period_s - period_s) > 1e-12:
         raise ValueError(f"the virtual press runs at {VirtualPressConfig().period_s:g} s; bench period {period_s:g}")
@@ -357,7 +374,6 @@ def run_loop_bench(seconds: float, *, priority: int = 0, period_s: float = 0.001
     finally:
         daemon.close()
         bus.shutdown()
-        os.sched_setaffinity(0, allowed_before)
         try:
             child.wait(10)
         except subprocess.TimeoutExpired:
