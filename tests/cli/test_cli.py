@@ -280,6 +280,11 @@ def test_status_view_shows_loop_health() -> None:
     assert "cpu wake-up latency /dev/cpu_dma_latency: Permission denied" in text  # said when not held
     loop["cpu_wakeup_latency"] = "held at 0 us"
     assert "wake-up latency" not in format_status({"loop": loop})  # the normal case adds no noise
+    for note, shown in (("not pinned", False), ("pinned to CPU 3", True),
+                        ("not pinned: CPU 9 refused ([Errno 22] Invalid argument); this thread may run on CPUs [0, 1]",
+                         True)):
+        loop["cpu"] = note
+        assert (note in format_status({"loop": loop})) is shown, note
 
 
 def test_bench_loop_refuses_a_cpu_outside_the_allowed_set(capsys: pytest.CaptureFixture[str]) -> None:
