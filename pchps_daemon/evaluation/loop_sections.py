@@ -32,7 +32,7 @@ from ..runtime.scheduler import prefaulted
 SECTIONS = ("pump", "tick", "drain", "core_step", "send", "trailing_drain", "rest")
 # the parts every cycle runs in full (pump and the drains depend on how many frames came)
 _BODY = ("tick", "drain", "core_step", "send", "rest")
-SLOW_FACTOR = 1.8  # a section counts as slowed in a cycle when it took this many times its own p50
+SLOW_FACTOR = 1.8  # the fixed work (tick) counts as slowed in a cycle when it took this many times its p50
 
 
 class SectionProbe:
@@ -136,11 +136,12 @@ def analyse_sections(sections_us: np.ndarray, compute_us: np.ndarray, stages: np
     for st in np.unique(stages):
         m = stages == st
         ref[m] = np.median(sections_us[m], axis=0)
-        ref_compute[m] = np.median(compute_us[m])
-        by_stage[_stage_name(int(st))] = {"share": round(float(m.mean()), 3),
-                                          "slow_share": round(float(m[is_slow].mean()), 3),
-                                          "compute_p50_us": round(float(ref_compute[m][0]), 1),
-                                          "fixed_work_slowed": round(float(tick_slowed[m].mean()), 3)}
+        p50_stage = float(np.median(compute_us[m]))
+        ref_compute[m] = p50_stage
+        by_stage[Stage(int(st)).name.lower()] = {"share": round(float(m.mean()), 3),
+                                                 "slow_share": round(float(m[is_slow].mean()), 3),
+                                                 "compute_p50_us": round(p50_stage, 1),
+                                                 "fixed_work_slowed": round(float(tick_slowed[m].mean()), 3)}
     p50 = np.median(sections_us, axis=0)
     body = [SECTIONS.index(name) for name in _BODY]
     slow, slow_ref = sections_us[is_slow], ref[is_slow]
@@ -159,13 +160,6 @@ def analyse_sections(sections_us: np.ndarray, compute_us: np.ndarray, stages: np
                               "all_cycles": round(float(tick_slowed.mean()), 3)},
         "by_stage": by_stage,
     }
-
-
-def _stage_name(value: int) -> str:
-    try:
-        return Stage(value).name.lower()
-    except ValueError:
-        return str(value)
 
 
 def p50_by_second(compute_us: np.ndarray, cycles_per_second: int) -> dict[str, float | None]:

@@ -185,15 +185,10 @@ class Daemon:
         if note and self.cfg.loop.cpu_latency_us >= 0:
             log.warning("CPU wake-up latency limit not held (%s): expect later wake-ups", note)
         self._log_thread.start()
-        self.loop.start()
-        if self.cfg.loop.cpu >= 0:
-            self._warn_if_not_pinned()
-
-    def _warn_if_not_pinned(self) -> None:
-        deadline = time.monotonic() + 1.0
-        while not self.loop.cpu_note and self.loop.alive and time.monotonic() < deadline:
-            time.sleep(0.001)  # the loop thread pins itself as it starts
-        if self.loop.cpu_note.startswith("not pinned"):
+        self.loop.start()  # returns with the thread's scheduling and pinning applied
+        if self.cfg.loop.realtime_priority > 0 and self.loop.sched_note:
+            log.warning("loop thread: %s: expect later wake-ups", self.loop.sched_note)
+        if self.cfg.loop.cpu >= 0 and self.loop.cpu_note.startswith("not pinned"):
             log.warning("loop thread %s", self.loop.cpu_note)
 
     def close(self) -> None:

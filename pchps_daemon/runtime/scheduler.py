@@ -446,6 +446,7 @@ class PeriodicThread:
             self.phase = PhaseLock(self.period_ns, round(phase_margin_s * 1e9))
         self.trigger_note = "deadline" if trigger is None else ""
         self._stop = threading.Event()
+        self._set_up = threading.Event()
         self._thread: threading.Thread | None = None
         self.error: BaseException | None = None
         self.progress = 0  # incremented every cycle: the watchdog feeds on this, not on a timer
@@ -453,8 +454,11 @@ class PeriodicThread:
         self.started_ns = 0
 
     def start(self) -> None:
+        """Start the thread; returns once it has applied its scheduling, pinning and trigger (their notes
+        are then final), or after a second at most."""
         self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
         self._thread.start()
+        self._set_up.wait(1.0)
 
     def stop(self, timeout: float = 2.0) -> None:
         self._stop.set()
@@ -487,6 +491,7 @@ class PeriodicThread:
                 self.trigger_note = f"deadline (no timerfd: {exc})"
         elif self.trigger is not None:
             self.trigger_note = "deadline (the bus has no descriptor to wait on)"
+        self._set_up.set()
         try:
             if timer is not None:
                 try:

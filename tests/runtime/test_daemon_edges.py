@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
+import logging
 from collections import deque
+
+import pytest
 
 from pchps_daemon.runtime.daemon import Daemon
 from pchps_daemon.runtime.simulated import for_virtual_bus, virtual_channel
@@ -69,3 +73,18 @@ def test_only_a_valid_position_frame_starts_a_cycle() -> None:
         d.close()
         tx.shutdown()
         rx.shutdown()
+
+
+def test_a_refused_pin_is_logged_at_start_and_shown_in_health(caplog: pytest.LogCaptureFixture) -> None:
+    base = DaemonConfig()
+    cfg = dataclasses.replace(base, loop=dataclasses.replace(base.loop, cpu=4095, cpu_latency_us=-1))
+    d = Daemon(for_virtual_bus(cfg, virtual_channel()))
+    with caplog.at_level(logging.WARNING, logger="pchps.daemon"):
+        d.start()  # returns with the loop thread's pinning applied: no waiting for the note
+    try:
+        note = d.loop_health()["cpu"]
+        assert note.startswith("not pinned: CPU 4095 refused")
+        assert any(note in r.getMessage() for r in caplog.records)
+        assert d.loop.alive  # the loop runs on, unpinned
+    finally:
+        d.close()

@@ -391,6 +391,7 @@ def _affinity_seen(cpu: int) -> tuple[set[int], str]:
     seen: list[set[int]] = []
     loop = PeriodicThread("t", 0.002, lambda _t: seen.append(os.sched_getaffinity(0)) if not seen else None, cpu=cpu)
     loop.start()
+    assert loop.cpu_note  # start() returned with the pin applied (or refused), before any cycle ran
     deadline = time.monotonic() + 5.0
     while not seen and time.monotonic() < deadline:
         time.sleep(0.005)
